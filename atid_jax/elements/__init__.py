@@ -1,0 +1,27 @@
+"""Physical elements, one per module, each a small pure function (Modelica style).
+
+A system (`atid_jax.models`) is an assembly of these; each element is tested on its own.
+"""
+
+from .contact import clearance_force, clearance_potential, clearance_elastic_force
+from .friction import coulomb_viscous_torque
+from .inerter import inerter_force
+from .motor import motor_torque, torque_limit
+from .planetary import PlanetaryGeometry, mesh_force, mesh_potential, mesh_elastic_force, planet_friction
+from .spring_damper import spring_damper_force
+
+__all__ = [
+    "clearance_force",
+    "clearance_potential",
+    "clearance_elastic_force",
+    "coulomb_viscous_torque",
+    "inerter_force",
+    "motor_torque",
+    "torque_limit",
+    "PlanetaryGeometry",
+    "mesh_force",
+    "mesh_potential",
+    "mesh_elastic_force",
+    "planet_friction",
+    "spring_damper_force",
+]

@@ -1,0 +1,261 @@
+"""Parameter pytrees: one `equinox.Module` per config section, SI units in every name.
+
+Numeric fields are pytree leaves, so any of them can be replaced by a traced array and
+`vmap`-ed or differentiated (``eqx.tree_at``). Integers, strings and switches that change the
+shape or the structure of the model (tooth counts, planet count, routing, solver name) are
+static fields: changing one recompiles, on purpose.
+
+Each field carries its validation rule in ``metadata`` (see `Rule`); `atid_jax.config` reads
+these rules, so the schema lives in one place: here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import equinox as eqx
+
+__all__ = [
+    "Rule",
+    "Vehicle",
+    "TID",
+    "Control",
+    "Screw",
+    "Motor",
+    "Gear",
+    "Road",
+    "Smoothing",
+    "Solver",
+    "Params",
+    "ISO_8608_CLASSES",
+    "SECTIONS",
+]
+
+# ISO 8608 geometric-mean displacement PSD G_q(n0) at n0 = 0.1 1/m, in m^3.
+ISO_8608_CLASSES: dict[str, float] = {
+    c: 16e-6 * 4.0**i for i, c in enumerate("ABCDEFGH")
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Rule:
+    """How a config value is checked.
+
+    kind: "float", "int", "str", "bool" or "float_list".
+    low/high: bounds; ``low_open``/``high_open`` make them strict.
+    choices: allowed strings.
+    """
+
+    kind: str = "float"
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple[str, ...] = ()
+
+    def expected(self) -> str:
+        """A human description of what the rule accepts."""
+        if self.kind == "str":
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.kind == "bool":
+            return "true or false"
+        noun = {"float": "a finite number", "int": "an integer",
+                "float_list": "a list of finite numbers"}[self.kind]
+        parts = []
+        if self.low is not None:
+            parts.append(("> " if self.low_open else ">= ") + f"{self.low:g}")
+        if self.high is not None:
+            parts.append(("< " if self.high_open else "<= ") + f"{self.high:g}")
+        return noun + (" " + " and ".join(parts) if parts else "")
+
+
+def _num(low=None, high=None, *, low_open=False, high_open=False, static=False):
+    rule = Rule("float", low, high, low_open, high_open)
+    return eqx.field(static=static, metadata={"rule": rule})
+
+
+def positive():
+    return _num(0.0, low_open=True)
+
+
+def nonneg():
+    return _num(0.0)
+
+
+def _static(rule: Rule):
+    return eqx.field(static=True, metadata={"rule": rule})
+
+
+class Vehicle(eqx.Module):
+    """Quarter car (MODEL.md §1)."""
+
+    sprung_mass_kg: float = positive()
+    unsprung_mass_kg: float = positive()
+    spring_N_m: float = positive()
+    tire_stiffness_N_m: float = positive()
+
+
+class TID(eqx.Module):
+    """Tuned inerter damper branch: body -(k || c)- node -(inerter b)- wheel."""
+
+    tuned_spring_N_m: float = nonneg()
+    tuned_damping_Ns_m: float = nonneg()
+    inertance_kg: float = positive()
+
+
+class Control(eqx.Module):
+    """Active compensation F_A = -r * body acceleration (r >= 0; r = 0 is the passive TID)."""
+
+    r_kg: float = nonneg()
+
+
+class Screw(eqx.Module):
+    """Ball screw and screw-nut contact (MODEL.md §2.1-2.2)."""
+
+    lead_m: float = positive()
+    inertia_kgm2: float = nonneg()
+    static_friction_Nm: float = nonneg()
+    viscous_friction_Nms: float = nonneg()
+    clearance_m: float = nonneg()
+    axial_stiffness_N_m: float = positive()
+    axial_damping_Ns_m: float = nonneg()
+    node_mass_kg: float = positive()
+
+    @property
+    def transmission_rad_m(self):
+        """G = 2 pi / P: screw rotation per metre of nut travel."""
+        return 2.0 * math.pi / self.lead_m
+
+
+class Motor(eqx.Module):
+    """PMSM on the screw (MODEL.md §2.5)."""
+
+    rotor_inertia_kgm2: float = nonneg()
+    rated_torque_Nm: float = positive()
+    peak_torque_Nm: float = positive()
+    rated_speed_rpm: float = positive()
+    torque_constant_Nm_A: float = positive()
+    limits_enabled: bool = _static(Rule("bool"))
+    routing: str = _static(Rule("str", choices=("parallel", "screw")))
+
+    @property
+    def rated_speed_rad_s(self):
+        return self.rated_speed_rpm * 2.0 * math.pi / 60.0
+
+
+class Gear(eqx.Module):
+    """Planetary flywheel: ring fixed, carrier on the screw, N planets (MODEL.md §2.3)."""
+
+    ring_teeth: int = _static(Rule("int", 2))
+    planet_teeth: int = _static(Rule("int", 1))
+    planet_count: int = _static(Rule("int", 1, 16))
+    module_m: float = positive()
+    pressure_angle_deg: float = _num(0.0, 45.0, low_open=True, high_open=True)
+    planet_rotation_mass_kg: float = positive()
+    planet_revolution_mass_kg: float = nonneg()
+    carrier_rotation_mass_kg: float = nonneg()
+    static_friction_Nm: float = nonneg()
+    viscous_friction_Nms: float = nonneg()
+    backlash_m: float = nonneg()
+    planet_backlash_m: tuple = eqx.field(
+        static=True, metadata={"rule": Rule("float_list", 0.0)}
+    )
+    mesh_stiffness_N_m: float = positive()
+    mesh_damping_ratio: float = nonneg()
+
+
+class Road(eqx.Module):
+    """ISO 8608 random road (MODEL.md §4)."""
+
+    iso_class: str = _static(Rule("str", choices=tuple(ISO_8608_CLASSES)))
+    speed_kmh: float = positive()
+    reference_spatial_frequency_per_m: float = positive()
+    low_cutoff_per_m: float = nonneg()
+    sample_interval_s: float = _num(0.0, 0.01, low_open=True, static=True)
+
+    @property
+    def speed_m_s(self):
+        return self.speed_kmh / 3.6
+
+    @property
+    def displacement_psd_m3(self) -> float:
+        """G_q(n0) of the class, m^3."""
+        return ISO_8608_CLASSES[self.iso_class]
+
+
+class Smoothing(eqx.Module):
+    """Widths of the smoothed sgn, dead-zone and saturation (MODEL.md §2.4)."""
+
+    screw_speed_width_rad_s: float = positive()
+    planet_speed_width_rad_s: float = positive()
+    contact_force_width_N: float = positive()
+    mesh_force_width_N: float = positive()
+    torque_limit_width_Nm: float = positive()
+
+
+SOLVER_METHODS = ("kvaerno3", "kvaerno5", "tsit5", "dopri5", "dopri8", "kencarp4")
+
+
+class Solver(eqx.Module):
+    """Integration and Monte-Carlo settings. All static: they shape the compiled program."""
+
+    method: str = _static(Rule("str", choices=SOLVER_METHODS))
+    rtol: float = _num(0.0, 1.0, low_open=True, high_open=True, static=True)
+    atol: float = _num(0.0, 1.0, low_open=True, high_open=True, static=True)
+    max_steps: int = _static(Rule("int", 1))
+    duration_s: float = _num(0.0, low_open=True, static=True)
+    transient_s: float = _num(0.0, static=True)
+    save_rate_hz: float = _num(0.0, low_open=True, static=True)
+    seeds: int = _static(Rule("int", 1))
+    first_seed: int = _static(Rule("int", 0))
+
+
+class Params(eqx.Module):
+    """Every parameter of a run, one field per config section."""
+
+    vehicle: Vehicle
+    tid: TID
+    control: Control
+    screw: Screw
+    motor: Motor
+    gear: Gear
+    road: Road
+    smoothing: Smoothing
+    solver: Solver
+
+
+SECTIONS: dict[str, type[eqx.Module]] = {
+    f.name: f.type if isinstance(f.type, type) else globals()[f.type]
+    for f in dataclasses.fields(Params)
+}
+
+
+def rule_of(section: str, name: str) -> Rule:
+    """The validation rule of `section.name` (KeyError if there is no such field)."""
+    for f in dataclasses.fields(SECTIONS[section]):
+        if f.name == name:
+            return f.metadata["rule"]
+    raise KeyError(f"{section}.{name}")
+
+
+def field_names(section: str) -> list[str]:
+    return [f.name for f in dataclasses.fields(SECTIONS[section])]
+
+
+def as_dict(params: Params) -> dict[str, dict[str, Any]]:
+    """Plain nested dict of every value (for result files and reproducibility records)."""
+    out: dict[str, dict[str, Any]] = {}
+    for sec in SECTIONS:
+        mod = getattr(params, sec)
+        vals = {}
+        for name in field_names(sec):
+            v = getattr(mod, name)
+            try:
+                v = float(v) if not isinstance(v, (bool, int, str, tuple, list)) else v
+            except TypeError:  # a batched (vmapped) leaf
+                v = [float(x) for x in v]
+            vals[name] = list(v) if isinstance(v, tuple) else v
+        out[sec] = vals
+    return out
