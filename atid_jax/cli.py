@@ -17,6 +17,7 @@ from .errors import AtidError
 _SUBCOMMANDS = (
     "atid_jax.commands.simulate",
     "atid_jax.commands.sweep",
+    "atid_jax.commands.report",
     "atid_jax.identify.command",
 )
 

@@ -1,0 +1,111 @@
+"""``simulate``: RMS performance measures of one design, exact (linear) or by Monte-Carlo."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from .. import metrics as metrics_mod
+from ..errors import ConfigError
+from ..provenance import provenance
+from ._common import add_config_args, add_run_args, format_table, params_from_args
+
+_REPORTED = (
+    "rms_body_acc_m_s2",
+    "rms_tire_load_N",
+    "rms_suspension_travel_m",
+    "rms_power_W",
+    "peak_power_W",
+    "rms_motor_torque_Nm",
+    "peak_motor_torque_Nm",
+    "rms_motor_speed_rad_s",
+    "peak_motor_speed_rad_s",
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="RMS body acceleration, tyre load, travel and actuator power of one design",
+        description=(
+            "Simulate the quarter car on ISO 8608 random roads. --model linear defaults to the "
+            "exact frequency-domain solution (--method exact); every model can run in the time "
+            "domain (--method time), giving Monte-Carlo means with 95 % confidence intervals."
+        ),
+    )
+    add_config_args(p)
+    add_run_args(p)
+    p.add_argument(
+        "--method", choices=("exact", "time"), default=None,
+        help="exact (linear model only; its default) or time (Monte-Carlo; default for sf, pf)",
+    )
+    p.set_defaults(func=run)
+
+
+def _exact(params) -> dict:
+    from ..linear import exact_rms
+
+    t0 = time.perf_counter()
+    lyap = {k: float(v) for k, v in exact_rms(params, method="lyapunov").items()}
+    t1 = time.perf_counter()
+    freq = {k: float(v) for k, v in exact_rms(params, method="frequency").items()}
+    out = {}
+    for name in _REPORTED:
+        if name in lyap:
+            rel = abs(lyap[name] - freq[name]) / max(abs(lyap[name]), 1e-300)
+            out[name] = {"mean": lyap[name], "frequency_domain": freq[name], "relative_difference": rel}
+        else:
+            out[name] = {"mean": None, "note": "not defined for the exact stationary solution; use --method time"}
+    out["timing"] = {"compile_s": 0.0, "run_s": t1 - t0}
+    return out
+
+
+def _time_domain(model: str, params) -> dict:
+    from ..simulate import run_monte_carlo
+
+    res = run_monte_carlo(model, params)
+    out = {name: metrics_mod.estimate(res.metrics[name]).as_dict() for name in _REPORTED}
+    steps = np.asarray(res.run.num_steps)
+    out["timing"] = {"compile_s": res.compile_s, "run_s": res.run_s}
+    out["solver"] = {
+        "method": params.solver.method,
+        "rtol": params.solver.rtol,
+        "atol": params.solver.atol,
+        "median_steps": float(np.median(steps)),
+    }
+    out["seeds"] = [int(s) for s in res.seeds]
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    params = params_from_args(args)
+    method = args.method or ("exact" if args.model == "linear" else "time")
+    if method == "exact" and args.model != "linear":
+        raise ConfigError(
+            f"--method exact with --model {args.model}: the exact solution exists only for "
+            "--model linear; use --method time"
+        )
+    result = _exact(params) if method == "exact" else _time_domain(args.model, params)
+    result = {"model": args.model, "method": method, "r_kg": params.control.r_kg, **result}
+    result["provenance"] = provenance(params)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"model {args.model}, method {method}, r = {params.control.r_kg:g} kg")
+    rows = []
+    for name in _REPORTED:
+        m = result[name]
+        if m.get("mean") is None:
+            rows.append((name, "-", m.get("note", "")))
+        elif "ci95" in m:
+            lo, hi = m["ci95"]
+            rows.append((name, f"{m['mean']:.6g}", f"95% CI [{lo:.6g}, {hi:.6g}]"))
+        else:
+            rows.append((name, f"{m['mean']:.8g}", f"freq.-domain rel. diff {m['relative_difference']:.1e}"))
+    print(format_table(rows, ("metric", "value", "uncertainty")))
+    t = result["timing"]
+    print(f"compile {t['compile_s']:.2f} s, run {t['run_s']:.2f} s")
+    return 0
