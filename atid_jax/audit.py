@@ -39,7 +39,7 @@ class Balance(NamedTuple):
 def energy_balance(model: str, p: Params, road: RoadSignal, ts) -> Balance:
     """Solve with the two power integrals as extra states; return the balance at `ts`."""
     solver, controller = make_solver(p.solver)
-    y0 = jnp.concatenate([initial_state(model, p), jnp.zeros(2)])
+    y0 = jnp.concatenate([initial_state(model, p, road.elevation(0.0)), jnp.zeros(2)])
     n = y0.shape[0] - 2
 
     def field(t, y, args):
@@ -55,7 +55,7 @@ def energy_balance(model: str, p: Params, road: RoadSignal, ts) -> Balance:
         stepsize_controller=controller, max_steps=p.solver.max_steps,
     )
     e, e_in, e_diss = sol.ys
-    e0 = stored_energy(model, 0.0, initial_state(model, p), p, road)
+    e0 = stored_energy(model, 0.0, y0[:n], p, road)
     return Balance(jnp.asarray(ts), e - e0, e_in, e_diss)
 
 

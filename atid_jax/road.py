@@ -35,7 +35,7 @@ __all__ = [
 ]
 
 
-def white_velocity_psd(road: Road) -> float:
+def white_velocity_psd(road: Road):
     """G_W = 4 pi^2 G_q(n0) n0^2 u, one-sided, (m/s)^2/Hz."""
     n0 = road.reference_spatial_frequency_per_m
     return 4.0 * math.pi**2 * road.displacement_psd_m3 * n0**2 * road.speed_m_s
@@ -64,8 +64,8 @@ class RoadSignal(eqx.Module):
 
     def _locate(self, t):
         n = self.samples_m.shape[-1]
-        x = jnp.clip(t / self.dt_s, 0.0, n - 1.000001)
-        k = jnp.floor(x).astype(jnp.int32)
+        x = jnp.clip(t / self.dt_s, 0.0, n - 1.0)
+        k = jnp.minimum(jnp.floor(x), n - 2).astype(jnp.int32)
         s = x - k
         q = self.samples_m
         km1 = jnp.maximum(k - 1, 0)
@@ -105,17 +105,16 @@ def generate(key: Array, road: Road, duration_s: float) -> RoadSignal:
     """One seeded ISO 8608 road of `duration_s` (plus two guard samples)."""
     dt = road.sample_interval_s
     n = int(math.ceil(duration_s / dt)) + 3
-    w0 = 2.0 * math.pi * cutoff_hz(road)
+    w0 = 2.0 * jnp.pi * cutoff_hz(road)  # traced: speed and cut-off may be vmapped or differentiated
     intensity = 0.5 * white_velocity_psd(road)  # two-sided intensity of W
-    if w0 > 0.0:
-        a = math.exp(-w0 * dt)
-        var_stationary = intensity / (2.0 * w0)
-        sd_step = math.sqrt(var_stationary * (1.0 - a * a))
-        sd_start = math.sqrt(var_stationary)
-    else:  # pure Brownian road (n00 = 0): start at zero
-        a = 1.0
-        sd_step = math.sqrt(intensity * dt)
-        sd_start = 0.0
+    # OU step: q' = a q + sd_step e. As w0 -> 0 it becomes a Brownian road started at zero;
+    # the w0 = 0 branch is selected with where(), both branches kept finite for gradients.
+    brownian = w0 <= 0.0
+    w0_safe = jnp.where(brownian, 1.0, w0)
+    a = jnp.where(brownian, 1.0, jnp.exp(-w0_safe * dt))
+    var_stationary = intensity / (2.0 * w0_safe)
+    sd_step = jnp.where(brownian, jnp.sqrt(intensity * dt), jnp.sqrt(var_stationary * (1.0 - a * a)))
+    sd_start = jnp.where(brownian, 0.0, jnp.sqrt(var_stationary))
     xi = jax.random.normal(key, (n,), dtype=jnp.float64)
 
     def step(q, e):

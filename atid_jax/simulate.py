@@ -10,12 +10,12 @@ non-finite output into a `SolverError` naming the model, the parameters and the 
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from typing import NamedTuple
 
 import diffrax as dfx
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -89,7 +89,7 @@ def solve(model: str, p: Params, road: road_mod.RoadSignal, exact: bool = False)
         t0=0.0,
         t1=s.duration_s,
         dt0=1e-4,
-        y0=initial_state(model, p),
+        y0=initial_state(model, p, road.elevation(0.0)),
         saveat=dfx.SaveAt(ts=ts, fn=out),
         stepsize_controller=controller,
         max_steps=s.max_steps,
@@ -104,9 +104,12 @@ def roads_for_seeds(p: Params, seeds: Array) -> road_mod.RoadSignal:
     return jax.vmap(lambda sd: road_mod.generate(jax.random.key(sd), p.road, dur))(seeds)
 
 
-@eqx.filter_jit
+@functools.partial(jax.jit, static_argnames=("model", "exact"))
 def monte_carlo(model: str, p: Params, seeds: Array, exact: bool = False) -> Run:
-    """Solve every seed of `seeds` (vmapped). Compiled once per model and static config."""
+    """Solve every seed of `seeds` (vmapped). Compiled once per model and static config.
+
+    `jax.jit` (not `eqx.filter_jit`) on purpose: every numeric leaf of `p`, Python floats
+    included, is traced, so new parameter values reuse the compiled program."""
     roads = roads_for_seeds(p, seeds)
     return jax.vmap(lambda r: solve(model, p, r, exact))(roads)
 
@@ -152,17 +155,33 @@ class MonteCarloResult(NamedTuple):
     run_s: float
 
 
+_COMPILED: dict = {}
+
+
+def _compiled_monte_carlo(model: str, p: Params, seeds: Array, exact: bool):
+    """AOT-compiled `monte_carlo`, cached on everything that shapes the program (model,
+    static config, leaf shapes and dtypes), so parameter values never trigger a recompile."""
+    leaves, treedef = jax.tree_util.tree_flatten(p)
+    key = (model, treedef, tuple(jnp.shape(x) for x in leaves),
+           tuple(jnp.result_type(x) for x in leaves), seeds.shape, exact)
+    if key not in _COMPILED:
+        t0 = time.perf_counter()
+        compiled = monte_carlo.lower(model, p, seeds, exact).compile()
+        _COMPILED[key] = (compiled, time.perf_counter() - t0)
+        return compiled, _COMPILED[key][1]
+    return _COMPILED[key][0], 0.0
+
+
 def run_monte_carlo(model: str, p: Params, seeds=None, exact: bool = False) -> MonteCarloResult:
-    """Compile (timed), run (timed), check health, and compute per-seed metrics."""
+    """Compile (timed; 0 when reused), run (timed), check health, compute per-seed metrics."""
     if seeds is None:
         seeds = np.arange(p.solver.first_seed, p.solver.first_seed + p.solver.seeds)
     seeds = jnp.asarray(seeds, dtype=jnp.uint32)
-    t0 = time.perf_counter()
-    compiled = monte_carlo.lower(model, p, seeds, exact).compile()
+    compiled, compile_s = _compiled_monte_carlo(model, p, seeds, exact)
     t1 = time.perf_counter()
-    run = compiled(model, p, seeds, exact)
+    run = compiled(p, seeds)  # static model and exact are baked into the executable
     jax.block_until_ready(run)
     t2 = time.perf_counter()
     check(run, model, p)
     m = {k: np.asarray(v) for k, v in per_seed_metrics(run.channels).items()}
-    return MonteCarloResult(m, run, np.asarray(seeds), t1 - t0, t2 - t1)
+    return MonteCarloResult(m, run, np.asarray(seeds), compile_s, t2 - t1)

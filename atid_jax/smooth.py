@@ -50,9 +50,15 @@ def sgn_exact(v: ArrayLike) -> Array:
 def ramp(x: ArrayLike, width: ArrayLike) -> Array:
     """Hyperbolic ramp (x + sqrt(x^2 + w^2)) / 2, written without cancellation for x < 0."""
     x = jnp.asarray(x)
-    root = jnp.sqrt(x * x + width * width)
-    # For x < 0, x + root cancels; w^2 / (root - x) is the same number, computed stably.
-    return jnp.where(x >= 0, 0.5 * (x + root), 0.5 * width * width / (root - x))
+    w2 = width * width
+    # Each branch is evaluated on its own half-line only, so neither can produce inf/NaN
+    # (which would poison gradients through jnp.where). For x < 0, x + sqrt(x^2 + w^2)
+    # cancels; the equal w^2 / (sqrt(x^2 + w^2) - x) does not.
+    xp = jnp.maximum(x, 0.0)
+    xn = jnp.minimum(x, 0.0)
+    pos = 0.5 * (xp + jnp.sqrt(xp * xp + w2))
+    neg = 0.5 * w2 / (jnp.sqrt(xn * xn + w2) - xn)
+    return jnp.where(x >= 0, pos, neg)
 
 
 def ramp_integral(x: ArrayLike, width: ArrayLike) -> Array:

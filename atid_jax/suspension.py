@@ -34,6 +34,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from . import elements as el
+from .actuator import ball_screw, ball_screw_energy, internal_size, widths
 from .params import Params
 from .road import RoadSignal
 
@@ -61,37 +62,17 @@ class Quantities(NamedTuple):
 def state_size(model: str, p: Params) -> int:
     if model == "linear":
         return 6
-    if model == "sf":
-        return 8
-    if model == "pf":
-        return 8 + 2 * p.gear.planet_count
+    if model in ("sf", "pf"):
+        return 6 + internal_size(model, p)
     raise ValueError(f"unknown model {model!r}; expected one of {', '.join(MODELS)}")
 
 
-def initial_state(model: str, p: Params) -> Array:
-    """At rest at static equilibrium (planets centred in their backlash)."""
-    return jnp.zeros(state_size(model, p))
-
-
-class _Widths(NamedTuple):
-    screw: float | None
-    planet: float | None
-    contact: float | None
-    mesh: float | None
-    torque: float | None
-
-
-def _widths(p: Params, exact: bool) -> _Widths:
-    if exact:
-        return _Widths(None, None, None, None, None)
-    s = p.smoothing
-    return _Widths(
-        s.screw_speed_width_rad_s,
-        s.planet_speed_width_rad_s,
-        s.contact_force_width_N,
-        s.mesh_force_width_N,
-        s.torque_limit_width_Nm,
-    )
+def initial_state(model: str, p: Params, road_m=0.0) -> Array:
+    """At rest at static equilibrium on a road at elevation `road_m` (body, wheel and node
+    lifted by it, springs unstretched, planets centred in their backlash)."""
+    y = jnp.zeros(state_size(model, p))
+    idx = [0, 2] if model == "linear" else [0, 2, 4]
+    return y.at[jnp.asarray(idx)].set(road_m)
 
 
 def evaluate(
@@ -118,62 +99,28 @@ def evaluate(
     f_cmd = -p.control.r_kg * a_s  # active compensation (MODEL.md §1)
     damper_diss = tid.tuned_damping_Ns_m * (v_s - v_b) ** 2
     road_power = -tire * qdot
+    G = 2.0 * math.pi / p.screw.lead_m
 
     if model == "linear":
         # massless node: 0 = F_b - b z'' + F_A  =>  z'' = (F_b + F_A) / b; the wheel feels F_b.
         zdd = (f_b + f_cmd) / tid.inertance_kg
         a_u = (spring + f_b - tire) / v.unsprung_mass_kg
         dy = jnp.stack([v_s, a_s, v_u, a_u, zd, zdd])
-        G = 2.0 * math.pi / p.screw.lead_m
         power = f_cmd * zd
         return dy, Quantities(
             a_s, tire, x_s - x_u, f_cmd, zd, power, f_cmd / G, G * zd, qdot,
             road_power + power, damper_diss,
         )
 
-    w = _widths(p, exact)
-    sc = p.screw
-    G = 2.0 * math.pi / sc.lead_m
-    yy, yd = y[6], y[7]
-    z, zd = x_b - x_u, v_b - v_u
-    omega = G * yd
-
-    # screw-nut contact with clearance, screw friction, motor
-    f_d = el.clearance_force(z - yy, zd - yd, sc.axial_stiffness_N_m, sc.axial_damping_Ns_m, sc.clearance_m, w.contact)
-    t_f = el.coulomb_viscous_torque(omega, sc.static_friction_Nm, sc.viscous_friction_Nms, w.screw)
-    t_e = el.motor_torque(f_cmd / G, omega, p.motor, w.torque)
-    f_a = G * t_e
-    parallel = p.motor.routing == "parallel"
-    f_node = f_a if parallel else 0.0  # active force on the node terminal
-    rotor_drive = 0.0 if parallel else f_a  # axial equivalent of T_e on the rotor
-
-    a_b = (f_b - f_d + f_node) / sc.node_mass_kg
-    a_u = (spring + f_d - f_node - tire) / v.unsprung_mass_kg
-    rot_force = f_d - G * t_f + rotor_drive  # axial generalised force on y
-
-    motor_power = f_a * (zd if parallel else yd)
-    contact_diss = (f_d - el.clearance_elastic_force(z - yy, sc.axial_stiffness_N_m, sc.clearance_m, w.contact)) * (zd - yd)
-    diss = damper_diss + contact_diss + t_f * omega
-
-    if model == "sf":
-        ydd = rot_force / tid.inertance_kg
-        dy = jnp.stack([v_s, a_s, v_u, a_u, v_b, a_b, yd, ydd])
-    else:
-        geom = el.PlanetaryGeometry.from_params(p)
-        n = geom.planet_count
-        pp, pd = y[8 : 8 + n], y[8 + n : 8 + 2 * n]
-        s_c, s_cd = geom.radius_m * G * yy, geom.radius_m * G * yd
-        k_r, c_r, g_r = p.gear.mesh_stiffness_N_m, geom.mesh_damping_Ns_m(p), geom.backlash_m(p)
-        f_p = el.mesh_force(s_c - pp, s_cd - pd, k_r, c_r, g_r, w.mesh)
-        t_fp, w_rel, q_p, q_s = el.planet_friction(geom, s_cd, pd, p, w.planet)
-        ydd = (rot_force - geom.radius_m * G * jnp.sum(f_p - q_s)) / geom.carrier_inertance_kg
-        pdd = (f_p + q_p) / geom.planet_mass_kg
-        dy = jnp.concatenate([jnp.stack([v_s, a_s, v_u, a_u, v_b, a_b, yd, ydd]), pd, pdd])
-        mesh_diss = (f_p - el.mesh_elastic_force(s_c - pp, k_r, g_r, w.mesh)) * (s_cd - pd)
-        diss = diss + jnp.sum(mesh_diss) + jnp.sum(t_fp * w_rel)
-
+    act = ball_screw(model, x_b - x_u, v_b - v_u, y[6:], f_cmd / G, p, widths(p, exact))
+    f_node = act.active_force_N if p.motor.routing == "parallel" else 0.0  # on the nut terminal
+    a_b = (f_b - act.nut_force_N + f_node) / p.screw.node_mass_kg
+    a_u = (spring + act.nut_force_N - f_node - tire) / v.unsprung_mass_kg
+    dy = jnp.concatenate([jnp.stack([v_s, a_s, v_u, a_u, v_b, a_b]), act.rate])
+    zd = v_b - v_u
     return dy, Quantities(
-        a_s, tire, x_s - x_u, f_a, zd, f_a * zd, t_e, omega, qdot, road_power + motor_power, diss
+        a_s, tire, x_s - x_u, act.active_force_N, zd, act.active_force_N * zd, act.motor_torque_Nm,
+        act.motor_speed_rad_s, qdot, road_power + act.motor_power_W, damper_diss + act.dissipated_power_W,
     )
 
 
@@ -188,16 +135,6 @@ def stored_energy(model: str, t, y: Array, p: Params, road: RoadSignal) -> Array
         x_b = x_u + y[4]
         e += 0.5 * tid.inertance_kg * y[5] ** 2
         return e + 0.5 * tid.tuned_spring_N_m * (x_s - x_b) ** 2
-    x_b, v_b, yy, yd = y[4], y[5], y[6], y[7]
-    sc, sm = p.screw, p.smoothing
-    G = 2.0 * math.pi / sc.lead_m
-    e += 0.5 * tid.tuned_spring_N_m * (x_s - x_b) ** 2 + 0.5 * sc.node_mass_kg * v_b**2
-    e += el.clearance_potential(x_b - x_u - yy, sc.axial_stiffness_N_m, sc.clearance_m, sm.contact_force_width_N)
-    if model == "sf":
-        return e + 0.5 * tid.inertance_kg * yd**2
-    geom = el.PlanetaryGeometry.from_params(p)
-    n = geom.planet_count
-    pp, pd = y[8 : 8 + n], y[8 + n : 8 + 2 * n]
-    e += 0.5 * geom.carrier_inertance_kg * yd**2 + 0.5 * geom.planet_mass_kg * jnp.sum(pd**2)
-    rel = geom.radius_m * G * yy - pp
-    return e + jnp.sum(el.mesh_potential(rel, p.gear.mesh_stiffness_N_m, geom.backlash_m(p), sm.mesh_force_width_N))
+    x_b, v_b = y[4], y[5]
+    e += 0.5 * tid.tuned_spring_N_m * (x_s - x_b) ** 2 + 0.5 * p.screw.node_mass_kg * v_b**2
+    return e + ball_screw_energy(model, x_b - x_u, y[6:], p)

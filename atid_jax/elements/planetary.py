@@ -42,7 +42,7 @@ class PlanetaryGeometry(eqx.Module):
     planet_count: int = eqx.field(static=True)
 
     @classmethod
-    def from_params(cls, p: Params) -> "PlanetaryGeometry":
+    def from_params(cls, p: Params) -> PlanetaryGeometry:
         g, s, m = p.gear, p.screw, p.motor
         G = 2.0 * math.pi / s.lead_m
         j_rigid = p.tid.inertance_kg / G**2 - s.inertia_kgm2 - m.rotor_inertia_kgm2

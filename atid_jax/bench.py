@@ -1,0 +1,71 @@
+"""Driven bench: the actuator with its housing fixed and the rod moved along a prescribed path.
+
+The rig imposes the nut travel z(t) (m); the actuator's internal state (screw rotation, planets)
+is integrated, and the force the rig applies to the rod, positive in +z, is
+
+    F_rig = m_n z'' + F_d - F_A,node        (F_A,node = G T_e with the "parallel" routing)
+
+With a rigid contact (k_s -> inf, eps = 0) the single flywheel gives exactly
+F_rig = (b + m_n) z'' + G T_f(G z') - F_A: the check of MODEL.md §2 / issue 3.
+"""
+
+from __future__ import annotations
+
+import math
+
+import diffrax as dfx
+import equinox as eqx
+import jax.numpy as jnp
+from jax import Array
+
+from .actuator import ball_screw, internal_size, widths
+from .params import Params
+from .simulate import make_solver
+
+__all__ = ["Sinusoid", "bench_force"]
+
+
+class Sinusoid(eqx.Module):
+    """z(t) = A sin(2 pi f t), m."""
+
+    amplitude_m: float
+    frequency_hz: float
+
+    def position(self, t):
+        return self.amplitude_m * jnp.sin(2 * math.pi * self.frequency_hz * t)
+
+    def velocity(self, t):
+        w = 2 * math.pi * self.frequency_hz
+        return self.amplitude_m * w * jnp.cos(w * t)
+
+    def acceleration(self, t):
+        w = 2 * math.pi * self.frequency_hz
+        return -self.amplitude_m * w * w * jnp.sin(w * t)
+
+
+def bench_force(model: str, p: Params, motion, ts, torque_command_Nm=0.0, exact: bool = False) -> Array:
+    """Rig force on the rod (N) at times `ts` for a prescribed `motion` (position/velocity/
+    acceleration methods of t). The motor is commanded a constant torque (default 0)."""
+    solver, controller = make_solver(p.solver)
+    w = widths(p, exact)
+
+    def out(t, x):
+        return ball_screw(model, motion.position(t), motion.velocity(t), x, torque_command_Nm, p, w)
+
+    def field(t, x, args):
+        return out(t, x).rate
+
+    def force(t, x, args):
+        act = out(t, x)
+        f_node = act.active_force_N if p.motor.routing == "parallel" else 0.0
+        return p.screw.node_mass_kg * motion.acceleration(t) + act.nut_force_N - f_node
+
+    x0 = jnp.zeros(internal_size(model, p))
+    # start the screw moving with the rod, so the run begins without an impact
+    x0 = x0.at[1].set(motion.velocity(0.0))
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(field), solver, 0.0, float(ts[-1]), 1e-5, x0,
+        saveat=dfx.SaveAt(ts=jnp.asarray(ts), fn=force),
+        stepsize_controller=controller, max_steps=p.solver.max_steps,
+    )
+    return sol.ys

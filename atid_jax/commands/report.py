@@ -1,0 +1,662 @@
+"""``report``: run every study of MODEL.md §6 and write docs/REPORT.md with its figures.
+
+    python -m atid_jax report --out docs            # default size (configs/report.toml)
+    python -m atid_jax report --out /tmp/r --scale 0.25 --studies screw_clearance
+
+Every number in the text is formatted from the results of this run (nothing is typed in by
+hand), so the text cannot disagree with the figures beside it. The results are also written
+as JSON (figures/report_results.json) and one CSV per study.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..config import default_config_path, read_toml
+from ..errors import ConfigError
+from ._common import add_config_args, positive_int, write_json_atomic
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "report",
+        help="run the seven studies of MODEL.md §6 and write REPORT.md with figures",
+        description=(
+            "Run the model comparison and the six sensitivity sweeps (and the sensitivity to the "
+            "assumed parameters), write OUT/REPORT.md, OUT/figures/*.png, a JSON of every result "
+            "and a CSV per study. Sizes come from configs/report.toml."
+        ),
+    )
+    add_config_args(p)
+    p.add_argument("--out", default="docs", metavar="DIR", help="output folder (default: docs)")
+    p.add_argument("--report-config", default=None, metavar="TOML",
+                   help="report sizes and settings (default: configs/report.toml)")
+    p.add_argument("--scale", type=float, default=1.0,
+                   help="multiply seeds and record length by this (e.g. 0.25 for a quick look)")
+    p.add_argument("--seeds", type=int, default=None,
+                   help="road seeds per value (overrides the report config)")
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds per seed")
+    p.add_argument("--studies", default=None, metavar="A,B,...",
+                   help="comma-separated subset of the studies (default: all of the report config)")
+    p.add_argument("--workers", type=int, default=None, help="threads running chunks")
+    p.add_argument("--no-assumptions", action="store_true", help="skip the assumed-parameter sweeps")
+    p.add_argument("--no-solver-check", action="store_true", help="skip the solver cross-check")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+# --------------------------------------------------------------------------- settings
+class Settings:
+    """The report's sizes: configs/report.toml, then --scale and the flags."""
+
+    def __init__(self, args: argparse.Namespace):
+        path = Path(args.report_config) if args.report_config else default_config_path("report.toml")
+        raw = read_toml(path)
+        self.path = path
+        rep = raw.get("report", {})
+        self.raw = raw
+        self.config = args.config or str(default_config_path(rep.get("config", "paper.toml")))
+        if not (math.isfinite(args.scale) and args.scale > 0):
+            raise ConfigError(f"--scale = {args.scale}: expected a positive number")
+        self.scale = args.scale
+        seeds = args.seeds if args.seeds is not None else rep.get("seeds", 8)
+        positive_int("--seeds", seeds)
+        self.seeds = seeds if args.seeds is not None else max(2, round(seeds * args.scale))
+        self.transient_s = float(rep.get("transient_s", 2.0))
+        if args.duration is not None:
+            self.duration_s = float(args.duration)
+        else:
+            record = (float(rep.get("duration_s", 12.0)) - self.transient_s) * args.scale
+            self.duration_s = self.transient_s + max(2.0, record)
+        if not self.duration_s > self.transient_s:
+            raise ConfigError(
+                f"--duration = {self.duration_s}: expected more than the transient {self.transient_s} s"
+            )
+        self.segment_s = min(float(rep.get("segment_s", 10.0)), self.duration_s - self.transient_s)
+        self.chunk = int(rep.get("chunk", 2))
+        self.workers = args.workers if args.workers is not None else int(rep.get("workers", 1))
+        positive_int("--workers", self.workers)
+        self.overrides = list(rep.get("set", [])) + list(args.overrides)
+        from ..studies import STUDIES
+
+        names = list(rep.get("studies", ["comparison", *STUDIES]))
+        if args.studies:
+            names = [s.strip() for s in args.studies.split(",") if s.strip()]
+        known = ["comparison", *STUDIES]
+        for n in names:
+            if n not in known:
+                raise ConfigError(f"--studies: unknown study {n!r}; expected some of {', '.join(known)}")
+        self.studies = names
+        asm = raw.get("assumptions", {})
+        self.assumption_seeds = max(2, round(int(asm.get("seeds", 4)) * min(1.0, args.scale)))
+        self.assumptions = [] if args.no_assumptions else [
+            (model, param, [float(v) for v in vals])
+            for model in ("sf", "pf") for param, vals in asm.get(model, [])
+        ]
+        chk = raw.get("solver_check", {})
+        self.solver_check = None if args.no_solver_check else chk
+        self.progress = not args.no_progress
+
+    def params(self, extra=()):
+        from ..config import load_config
+
+        ov = [
+            *self.overrides,
+            f"solver.duration_s={self.duration_s!r}",
+            f"solver.transient_s={self.transient_s!r}",
+            f"solver.seeds={self.seeds}",
+            *extra,
+        ]
+        return load_config(self.config, ov)
+
+
+# --------------------------------------------------------------------------- formatting
+def _f(x, digits: int = 3) -> str:
+    if x is None or not math.isfinite(x):
+        return "n/a"
+    return f"{x:.{digits}f}"
+
+
+def _g(x) -> str:
+    if x == 0:
+        return "0"
+    return f"{x:.3g}"
+
+
+def _ci(e, digits: int = 3) -> str:
+    return f"{_f(e.mean, digits)} [{_f(e.ci95[0], digits)}, {_f(e.ci95[1], digits)}]"
+
+
+def _pct(x) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{100 * x:+.1f} %"
+
+
+def _paired(per_seed_a: np.ndarray, per_seed_b: np.ndarray):
+    """Mean and 95 % CI of the per-seed difference a - b."""
+    from ..metrics import Estimate, estimate
+
+    d = np.asarray(per_seed_a) - np.asarray(per_seed_b)
+    if not np.all(np.isfinite(d)):
+        nan = float("nan")
+        return Estimate(nan, (nan, nan), nan, d.size)
+    return estimate(d)
+
+
+# --------------------------------------------------------------------------- sections
+def _comparison_section(comp, figs: dict[str, str]) -> tuple[list[str], dict]:
+    from ..plots import MODEL_NAMES
+
+    lines = ["## Study 1 — linear vs SF vs PF, passive TID (r = 0) and ATID (r = 300 kg)", ""]
+    lines += [f"![characteristics]({figs['characteristics']})", "", f"![measures]({figs['bars']})", ""]
+    keys = ("rms_body_acc_m_s2", "rms_tire_load_N", "rms_suspension_travel_m", "rms_power_W", "peak_power_W")
+    head = ("| model | r (kg) | RMS body acc. (m/s²) | RMS tyre load (N) | RMS travel (mm) | RMS power (W) "
+            "| peak power (W) |")
+    lines += [head, "|" + " --- |" * 7]
+    for m in comp.models:
+        est = comp.estimates(m)
+        for i, r in enumerate(comp.r_values):
+            cells = [MODEL_NAMES[m], _g(r)]
+            for k in keys:
+                e = est[k][i]
+                if k == "rms_suspension_travel_m":
+                    cells.append(f"{_f(1e3 * e.mean, 2)} ± {_f(1e3 * (e.ci95[1] - e.mean), 2)}")
+                else:
+                    digits = 3 if k == "rms_body_acc_m_s2" else 1
+                    cells.append(f"{_f(e.mean, digits)} ± {_f(e.ci95[1] - e.mean, digits)}")
+            lines.append("| " + " | ".join(cells) + " |")
+    for i, r in enumerate(comp.r_values):
+        ex = comp.exact_rms[i]
+        lines.append(
+            f"| linear, exact (H2) | {_g(r)} | {_f(ex['rms_body_acc_m_s2'], 3)} "
+            f"| {_f(ex['rms_tire_load_N'], 1)} "
+            f"| {_f(1e3 * ex['rms_suspension_travel_m'], 2)} | {_f(ex['rms_power_W'], 1)} | — |"
+        )
+    lines += ["", "Means ± half-widths of Student-t 95 % intervals over the seeds; the exact row is the "
+              "linear model's stationary solution (no peak exists for a Gaussian process).", ""]
+    facts: dict = {}
+    for i, r in enumerate(comp.r_values):
+        parts = []
+        for m in comp.models:
+            if m == "linear":
+                continue
+            rat = comp.ratio(m)
+            rb, rt = rat["rms_body_acc_m_s2"][i], rat["rms_tire_load_N"][i]
+            facts[f"{m}_r{r:g}"] = {"body": rb.mean, "tyre": rt.mean}
+            parts.append(f"{m.upper()} / linear = {_ci(rb)} (body acceleration) and {_ci(rt)} (tyre load)")
+        lines.append(f"- r = {_g(r)} kg: " + "; ".join(parts) + ".")
+    if 0.0 in comp.r_values and len(comp.r_values) > 1:
+        i0 = int(np.flatnonzero(comp.r_values == 0.0)[0])
+        for i, r in enumerate(comp.r_values):
+            if r == 0:
+                continue
+            parts = []
+            for m in comp.models:
+                a = comp.metrics[m]["rms_body_acc_m_s2"]
+                red = 1.0 - a[i] / a[i0]
+                from ..metrics import estimate
+
+                e = estimate(red)
+                parts.append(f"{m.upper()} {_f(100 * e.mean, 1)} % [{_f(100 * e.ci95[0], 1)}, "
+                             f"{_f(100 * e.ci95[1], 1)}]")
+                facts[f"{m}_reduction_r{r:g}"] = e.mean
+            lines.append(f"- The ATID (r = {_g(r)} kg) lowers the RMS body acceleration of the passive TID "
+                         "by: "
+                         + "; ".join(parts) + " (paired per seed).")
+            ex0, ex1 = comp.exact_rms[i0]["rms_body_acc_m_s2"], comp.exact_rms[i]["rms_body_acc_m_s2"]
+            lines.append(f"  Exact linear value: {_f(100 * (1 - ex1 / ex0), 1)} %.")
+            pw = []
+            for m in comp.models:
+                e = comp.estimates(m)
+                pw.append(f"{m.upper()} peak {_f(e['peak_power_W'][i].mean, 0)} W, RMS "
+                          f"{_f(e['rms_power_W'][i].mean, 1)} W")
+            lines.append(f"- Actuator power of the ATID (r = {_g(r)} kg): " + "; ".join(pw)
+                         + f" (exact linear RMS {_f(comp.exact_rms[i]['rms_power_W'], 1)} W).")
+    lines.append("")
+    return lines, facts
+
+
+def _study_section(study, res, figs: dict[str, str], p) -> tuple[list[str], dict]:
+    from ..studies import RATIO_METRICS
+
+    ref = "linear" if res.reference_model == "linear" else "SF"
+    lines = [f"## Study {study.number} — {study.title.lower()} `{study.param}` "
+             f"({study.model.upper()} / {ref})", ""]
+    lines += [f"![ratio]({figs['ratio']})", "", f"![characteristics]({figs['characteristics']})", ""]
+    ratio = res.ratio()
+    lines += [f"| {study.symbol} ({study.unit}) | RMS body acc. ratio [95 % CI] "
+              f"| RMS tyre load ratio [95 % CI] | {study.model.upper()} RMS body acc. (m/s²) "
+              f"| {study.model.upper()} RMS / peak power (W) |",
+              "| --- | --- | --- | --- | --- |"]
+    mets = res.estimates("model")
+    for i, v in enumerate(res.values):
+        mark = " (listed)" if any(v == c for c in study.characteristic_values) else ""
+        lines.append(
+            f"| {_g(v)}{mark} | {_ci(ratio['rms_body_acc_m_s2'][i])} | {_ci(ratio['rms_tire_load_N'][i])} "
+            f"| {_f(mets['rms_body_acc_m_s2'][i].mean, 3)} "
+            f"| {_f(mets['rms_power_W'][i].mean, 1)} / {_f(mets['peak_power_W'][i].mean, 0)} |"
+        )
+    lines.append("")
+    rps = res.ratio_per_seed
+    i0 = int(np.argmin(res.values))
+    imax = int(np.argmax(res.values))
+    cfg_value = float(_getter_value(p, study.param))
+    i_nom = int(np.argmin([abs(c - cfg_value) for c in study.characteristic_values]))
+    v_nom = study.characteristic_values[i_nom]
+    j_nom = res.index_of(v_nom)
+    facts = {"values": res.values.tolist(), "nominal_value": v_nom, "config_value": cfg_value}
+    listed = ", ".join(
+        f"{_g(v)} {study.unit}: {_ci(ratio['rms_body_acc_m_s2'][res.index_of(v)])} / "
+        f"{_ci(ratio['rms_tire_load_N'][res.index_of(v)])}"
+        for v in study.characteristic_values
+    )
+    lines.append(f"- Ratios (body acceleration / tyre load) at the listed values of {study.symbol}: "
+                 f"{listed}.")
+    for k, word in zip(RATIO_METRICS, ("body acceleration", "tyre load"), strict=True):
+        d_nom = _paired(rps[k][j_nom], rps[k][i0])
+        d_max = _paired(rps[k][imax], rps[k][i0])
+        facts[k] = {
+            "ratio": [e.mean for e in ratio[k]],
+            "ci95": [list(e.ci95) for e in ratio[k]],
+            "effect_nominal": d_nom.mean, "effect_nominal_ci95": list(d_nom.ci95),
+            "effect_max": d_max.mean, "effect_max_ci95": list(d_max.ci95),
+        }
+        lines.append(
+            f"- {word.capitalize()} ratio: from {study.symbol} = {_g(res.values[i0])} to {_g(v_nom)} "
+            f"{study.unit} (the listed value nearest the config's {_g(cfg_value)}) it changes by "
+            f"{_dci(d_nom.mean, d_nom.ci95)}; from {_g(res.values[i0])} to {_g(res.values[imax])} "
+            f"{study.unit} by {_dci(d_max.mean, d_max.ci95)} (paired per seed)."
+        )
+    lines += _characteristic_facts(study, res, facts)
+    if res.failures:
+        lines.append(f"- **Solver failures** ({len(res.failures)}): " + " / ".join(res.failures))
+    lines.append("")
+    return lines, facts
+
+
+def _peak(est, key: str, band=(0.5, 3.0)) -> tuple[float, float]:
+    """(peak gain, its frequency) of one H1 estimate within `band` (the body mode)."""
+    m = (est.f_hz >= band[0]) & (est.f_hz <= band[1])
+    g = np.asarray(est.gain[key])[m]
+    if g.size == 0 or not np.any(np.isfinite(g)):
+        return float("nan"), float("nan")
+    i = int(np.nanargmax(g))
+    return float(g[i]), float(est.f_hz[m][i])
+
+
+def _characteristic_facts(study, res, facts) -> list[str]:
+    """Body-mode peak of the characteristics at the listed values, and the reference's."""
+    from .. import frf as frf_mod
+
+    out = []
+    ref = res.reference_frf.select(0)
+    _, ex = frf_mod.exact(res.params, ref.f_hz)
+    for key, word in (("body_acc_m_s2", "body-acceleration"), ("tire_load_N", "tyre-load")):
+        parts = []
+        peaks = {}
+        for v in study.characteristic_values:
+            g, f = _peak(res.frf.select(res.index_of(v)), key)
+            peaks[repr(v)] = [g, f]
+            parts.append(f"{_f(g, 1)} at {_f(f, 1)} Hz ({study.symbol} = {_g(v)})")
+        g_r, f_r = _peak(ref, key)
+        m = (ref.f_hz >= 0.5) & (ref.f_hz <= 3.0)
+        i_ex = int(np.argmax(ex[key][m]))
+        facts[f"peak_{key}"] = {"model": peaks, "reference": [g_r, f_r],
+                                "exact": [float(ex[key][m][i_ex]), float(ref.f_hz[m][i_ex])]}
+        out.append(
+            f"- Body-mode peak of the {word} characteristic (H1, 0.5–3 Hz): " + "; ".join(parts)
+            + f"; reference {res.reference_model.upper()} {_f(g_r, 1)} at {_f(f_r, 1)} Hz"
+            + (f", exact linear {_f(float(ex[key][m][i_ex]), 1)} at {_f(float(ref.f_hz[m][i_ex]), 1)} Hz"
+               if res.reference_model == "linear" else "") + "."
+        )
+    if study.zoom_hz:
+        j = int(np.argmin(np.abs(ref.f_hz - 1.5)))
+        vals = ", ".join(
+            f"{_f(float(res.frf.select(res.index_of(v)).gain['body_acc_m_s2'][j]), 2)} "
+            f"({study.symbol} = {_g(v)})" for v in study.characteristic_values
+        )
+        out.append(f"- Magnified view: the body-acceleration gain at {_f(float(ref.f_hz[j]), 1)} Hz is "
+                   f"{vals}; "
+                   f"exact linear {_f(float(ex['body_acc_m_s2'][j]), 2)}.")
+    return out
+
+
+def _getter_value(p, param: str):
+    sec, name = param.split(".")
+    return getattr(getattr(p, sec), name)
+
+
+def _d(x) -> str:
+    """A change of a ratio: 4 decimals, or 2 significant digits when tiny."""
+    if x is None or not math.isfinite(x):
+        return "n/a"
+    return f"{x:+.4f}" if abs(x) >= 1e-3 or x == 0 else f"{x:+.1e}"
+
+
+def _dci(mean, ci) -> str:
+    return f"{_d(mean)} [{_d(ci[0])}, {_d(ci[1])}]"
+
+
+def _resolved(ci) -> bool:
+    return all(math.isfinite(c) for c in ci) and (ci[0] > 0 or ci[1] < 0)
+
+
+def _dominance(study_facts: dict, studies: dict) -> list[str]:
+    rows = [(studies[key], f) for key, f in study_facts.items()]
+    if not rows:
+        return []
+    lines = [
+        "## Which nonlinearity dominates", "",
+        "Change of the ratio when one nonlinearity goes from 0 to its paper value (the listed value "
+        "nearest Table 2) and to the top of its range, the other nonlinearities staying at their paper "
+        "values; mean [95 % CI] of the per-seed change (screw studies: SF / linear; gear studies: PF / SF).",
+        "",
+        "| study | parameter | paper value | Δ body-acc. ratio (paper) | Δ tyre-load ratio (paper) "
+        "| top of range | Δ body-acc. ratio (top) | Δ tyre-load ratio (top) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for st, f in rows:
+        b, t = f["rms_body_acc_m_s2"], f["rms_tire_load_N"]
+        lines.append(
+            f"| {st.number} | {st.title.lower()} `{st.param}` | {_g(f['nominal_value'])} {st.unit} "
+            f"| {_dci(b['effect_nominal'], b['effect_nominal_ci95'])} "
+            f"| {_dci(t['effect_nominal'], t['effect_nominal_ci95'])} "
+            f"| {_g(max(f['values']))} {st.unit} "
+            f"| {_dci(b['effect_max'], b['effect_max_ci95'])} "
+            f"| {_dci(t['effect_max'], t['effect_max_ci95'])} |"
+        )
+    lines.append("")
+    cases = (("at the paper's values", "effect_nominal"), ("over the swept ranges", "effect_max"))
+    measures = (("rms_body_acc_m_s2", "RMS body acceleration"), ("rms_tire_load_N", "RMS tyre load"))
+    for label, which in cases:
+        for key, word in measures:
+            def size(r, key=key, which=which):
+                x = r[1][key][which]
+                return abs(x) if math.isfinite(x) else -1.0
+
+            ranked = sorted(rows, key=lambda r: -size(r))
+            top, second = ranked[0], (ranked[1] if len(ranked) > 1 else None)
+            e_top = top[1][key]
+            text = (f"- {label.capitalize()}, the largest change of the {word} ratio comes from the "
+                    f"{top[0].title.lower()}: {_dci(e_top[which], e_top[which + '_ci95'])}")
+            if not _resolved(e_top[which + "_ci95"]):
+                text += " — not resolved by this Monte-Carlo size (the interval contains 0)"
+            elif second is not None and math.isfinite(second[1][key][which]) and second[1][key][which] != 0:
+                fac = abs(e_top[which]) / abs(second[1][key][which])
+                text += (f", {fac:.1f} times the next one, the {second[0].title.lower()} "
+                         f"({_d(second[1][key][which])})")
+            lines.append(text + ".")
+        order = ", ".join(f"{r[0].title.lower()} {_d(r[1]['rms_body_acc_m_s2'][which])}"
+                          for r in sorted(rows, key=lambda r: -abs(r[1]["rms_body_acc_m_s2"][which])
+                                          if math.isfinite(r[1]["rms_body_acc_m_s2"][which]) else 1.0))
+        lines.append(f"  Order of the body-acceleration changes {label}: {order}.")
+    lines.append("")
+    return lines
+
+
+def _assumption_section(results: list, figs: dict[str, str]) -> list[str]:
+    if not results:
+        return []
+    lines = ["## Dependence on the assumed parameters (MODEL.md §3)", "",
+             "Each [assumed] parameter swept over three values around its default, the others at "
+             "their defaults; ratios as in the studies (SF / linear for screw and smoothing "
+             "parameters, PF / SF for mesh parameters).", "",
+             f"![assumptions]({figs['assumptions']})", "",
+             "| parameter | value | RMS body acc. ratio [95 % CI] | RMS tyre load ratio [95 % CI] |",
+             "| --- | --- | --- | --- |"]
+    spans = []
+    for res in results:
+        ratio = res.ratio()
+        for i, v in enumerate(res.values):
+            lines.append(f"| `{res.param}` ({res.model.upper()}) | {_g(v)} "
+                         f"| {_ci(ratio['rms_body_acc_m_s2'][i])} "
+                         f"| {_ci(ratio['rms_tire_load_N'][i])} |")
+        rb = [e.mean for e in ratio["rms_body_acc_m_s2"]]
+        rt = [e.mean for e in ratio["rms_tire_load_N"]]
+        spans.append((res, max(rb) - min(rb), max(rt) - min(rt)))
+    lines.append("")
+    spans.sort(key=lambda s: -s[1])
+    for res, sb, st in spans:
+        lines.append(f"- `{res.param}` over {_g(res.values.min())}–{_g(res.values.max())}: the "
+                     "body-acceleration "
+                     f"ratio spans {_f(sb)}, the tyre-load ratio {_f(st)}.")
+    lines.append("")
+    return lines
+
+
+def _assumptions_figure(results: list):
+    from matplotlib.figure import Figure
+
+    from ..plots import LABELS
+    from ..studies import RATIO_METRICS
+
+    n = len(results)
+    fig = Figure(figsize=(3.4 * n, 3.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, n))
+    for ax, res in zip(axes, results, strict=True):
+        ratio = res.ratio()
+        for k, color in zip(RATIO_METRICS, ("tab:blue", "tab:orange"), strict=True):
+            m = np.array([e.mean for e in ratio[k]])
+            lo = np.array([e.ci95[0] for e in ratio[k]])
+            hi = np.array([e.ci95[1] for e in ratio[k]])
+            ax.errorbar(res.values, m, yerr=[m - lo, hi - m], fmt="o-", color=color, capsize=3,
+                        label=LABELS[k].replace("RMS ", ""))
+        ax.set_xscale("log")
+        ax.axhline(1.0, color="k", lw=0.8, ls=":")
+        ax.set_xlabel(res.param, fontsize=8)
+        ax.set_ylabel(f"ratio {res.model.upper()} / {'linear' if res.reference_model == 'linear' else 'SF'}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"Sensitivity of the ratios to the assumed parameters ({len(results[0].seeds)} seeds)")
+    return fig
+
+
+def _solver_check(settings: Settings) -> tuple[list[str], dict]:
+    import equinox as eqx
+
+    from ..simulate import run_monte_carlo
+
+    chk = settings.solver_check
+    lines = ["## Solver cross-check", ""]
+    facts = {}
+    base = [*settings.overrides, f"solver.seeds={int(chk.get('seeds', 1))}",
+            f"solver.duration_s={float(chk.get('duration_s', 2.0))!r}",
+            f"solver.transient_s={float(chk.get('transient_s', 0.5))!r}"]
+    from ..config import load_config
+
+    p = load_config(settings.config, base)
+    ref_method = chk.get("reference_method", "kvaerno5")
+    rows = ["| model | report solver | reference solver | rel. diff. RMS body acc. "
+            "| rel. diff. RMS tyre load "
+            "| steps (report / reference) |", "| --- | --- | --- | --- | --- | --- |"]
+    for model in chk.get("models", ["sf", "pf"]):
+        a = run_monte_carlo(model, p)
+        p_ref = eqx.tree_at(lambda q: q.solver, p, _replace_solver(p.solver, ref_method))
+        b = run_monte_carlo(model, p_ref)
+        db = float(np.max(np.abs(a.metrics["rms_body_acc_m_s2"] / b.metrics["rms_body_acc_m_s2"] - 1)))
+        dt = float(np.max(np.abs(a.metrics["rms_tire_load_N"] / b.metrics["rms_tire_load_N"] - 1)))
+        sa, sb = float(np.median(a.run.num_steps)), float(np.median(b.run.num_steps))
+        facts[model] = {"body": db, "tyre": dt, "steps": [sa, sb], "run_s": [a.run_s, b.run_s]}
+        rows.append(f"| {model} | {p.solver.method} | {ref_method} | {db:.1e} | {dt:.1e} "
+                    f"| {sa:.0f} / {sb:.0f} |")
+    lines += [f"Short runs ({p.solver.seeds} seed x {p.solver.duration_s:g} s, transient "
+              f"{p.solver.transient_s:g} s, rtol {p.solver.rtol:g}, atol {p.solver.atol:g}) of the report's "
+              f"solver against {ref_method}:", "", *rows, ""]
+    return lines, facts
+
+
+def _replace_solver(s, method: str):
+    import dataclasses
+
+    return dataclasses.replace(s, method=method)
+
+
+# --------------------------------------------------------------------------- main
+def run(args: argparse.Namespace) -> int:
+    from .. import plots
+    from ..provenance import provenance
+    from ..studies import STUDIES, compare_models, run_study, sweep
+    from .sweep import _write_text_atomic, sweep_csv
+
+    t_start = time.perf_counter()
+    cpu_start = os.times()
+    settings = Settings(args)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
+    fig_dir = out / "figures"
+    p = settings.params()
+    kw = dict(chunk=settings.chunk, workers=settings.workers, progress=settings.progress,
+              raise_on_failure=False, segment_s=settings.segment_s)
+    body: list[str] = []
+    results_json: dict = {"settings": {
+        "seeds": settings.seeds, "duration_s": settings.duration_s, "transient_s": settings.transient_s,
+        "segment_s": settings.segment_s, "overrides": settings.overrides, "config": settings.config,
+        "report_config": str(settings.path), "scale": settings.scale,
+    }}
+    timings: dict[str, float] = {}
+    study_facts: dict = {}
+    failures: list[str] = []
+    seeds = np.arange(p.solver.first_seed, p.solver.first_seed + settings.seeds)
+
+    if "comparison" in settings.studies:
+        t0 = time.perf_counter()
+        comp = compare_models(p, seeds, **{k: v for k, v in kw.items()})
+        figs = {"characteristics": "figures/study1_characteristics.png",
+                "bars": "figures/study1_measures.png"}
+        plots.save_figure(plots.comparison_characteristics_figure(comp), out / figs["characteristics"])
+        plots.save_figure(plots.comparison_bars_figure(comp), out / figs["bars"])
+        lines, facts = _comparison_section(comp, figs)
+        body += lines
+        results_json["comparison"] = {**comp.to_json(include_frf=False), "facts": facts}
+        failures += comp.failures
+        timings["comparison"] = time.perf_counter() - t0
+
+    study_sections = []
+    for key in settings.studies:
+        if key == "comparison":
+            continue
+        st = STUDIES[key]
+        t0 = time.perf_counter()
+        res = run_study(st, p, seeds, **kw)
+        figs = {"ratio": f"figures/study{st.number}_{key}_ratio.png",
+                "characteristics": f"figures/study{st.number}_{key}_characteristics.png"}
+        plots.save_figure(plots.ratio_figure(res, st), out / figs["ratio"])
+        plots.save_figure(plots.characteristics_figure(res, None, st), out / figs["characteristics"])
+        _write_text_atomic(out / "figures" / f"study{st.number}_{key}.csv", sweep_csv(res))
+        lines, facts = _study_section(st, res, figs, p)
+        study_sections += lines
+        study_facts[key] = facts
+        results_json[key] = {**res.to_json(include_frf=False), "facts": facts}
+        failures += res.failures
+        timings[key] = time.perf_counter() - t0
+
+    body += _dominance(study_facts, STUDIES)
+    body += study_sections
+
+    if settings.assumptions:
+        t0 = time.perf_counter()
+        asm_results = []
+        a_seeds = seeds[: settings.assumption_seeds]
+        for model, param, vals in settings.assumptions:
+            asm_results.append(sweep(model, p, param, vals, a_seeds, **kw))
+        figs = {"assumptions": "figures/assumptions_ratio.png"}
+        plots.save_figure(_assumptions_figure(asm_results), out / figs["assumptions"])
+        body += _assumption_section(asm_results, figs)
+        results_json["assumptions"] = [r.to_json(include_frf=False) for r in asm_results]
+        for r in asm_results:
+            failures += r.failures
+        timings["assumptions"] = time.perf_counter() - t0
+
+    if settings.solver_check:
+        t0 = time.perf_counter()
+        lines, facts = _solver_check(settings)
+        body += lines
+        results_json["solver_check"] = facts
+        timings["solver_check"] = time.perf_counter() - t0
+
+    total = time.perf_counter() - t_start
+    cpu = os.times()
+    cpu_s = (cpu.user - cpu_start.user) + (cpu.system - cpu_start.system)
+    timings["total_wall_s"] = total
+    timings["total_cpu_s"] = cpu_s
+    results_json["timing"] = timings
+    results_json["failures"] = failures
+    results_json["provenance"] = provenance(p)
+    write_json_atomic(fig_dir / "report_results.json", results_json)
+    text = _header(settings, p, timings, failures, _command(args)) + body + _footer(settings)
+    _write_text_atomic(out / "REPORT.md", "\n".join(text) + "\n")
+    print(f"wrote {out / 'REPORT.md'} ({total:.0f} s wall, {cpu_s:.0f} s CPU)")
+    return 0
+
+
+def _command(args: argparse.Namespace) -> str:
+    """The command line that reproduces this report."""
+    parts = ["python -m atid_jax report", f"--out {args.out}"]
+    for flag, value in (("--config", args.config), ("--report-config", args.report_config),
+                        ("--seeds", args.seeds), ("--duration", args.duration), ("--studies", args.studies),
+                        ("--workers", args.workers)):
+        if value is not None:
+            parts.append(f"{flag} {value}")
+    if args.scale != 1.0:
+        parts.append(f"--scale {args.scale:g}")
+    parts += [f"--set {o}" for o in args.overrides]
+    parts += [f for f, on in (("--no-assumptions", args.no_assumptions),
+                              ("--no-solver-check", args.no_solver_check)) if on]
+    return " ".join(parts)
+
+
+def _header(settings: Settings, p, timings, failures, cmd: str) -> list[str]:
+    lines = [
+        "# Studies of the ATID suspension with a ball-screw inerter actuator — results",
+        "",
+        f"Generated by `{cmd}` from `{settings.config}` and `{settings.path}`; every number below "
+        "is formatted from the results of that run (also in `figures/report_results.json` and one CSV "
+        "per study). Do not edit by hand: rerun the command.",
+        "",
+        f"- Runs: {settings.seeds} road seeds per value (the same seeds for every model and value), "
+        f"{p.solver.duration_s:g} s simulated per seed of which the first {p.solver.transient_s:g} s are "
+        f"discarded; ISO 8608 class {p.road.iso_class}, {p.road.speed_kmh:g} km/h; r = "
+        f"{p.control.r_kg:g} kg unless stated.",
+        f"- Solver: {p.solver.method}, rtol {p.solver.rtol:g}, atol {p.solver.atol:g}; outputs at "
+        f"{p.solver.save_rate_hz:g} Hz.",
+        "- Ratios (MODEL.md §5): screw parameters divide the SF measure by the linear (ideal-inerter) "
+        "time-domain measure, gear parameters the PF measure by the SF measure, on the same road; "
+        "the ratio is formed per seed, and its mean and Student-t 95 % interval over seeds are given.",
+        f"- Characteristics: H1 = S_qy / S_qq (Welch, Hann, {settings.segment_s:g} s segments, 50 % "
+        "overlap), spectra pooled over seeds; the band is the 95 % interval of the per-seed gains. "
+        "The Hann window smooths the gain over ~1.5 / segment, which biases the estimate by a few "
+        "per cent at the body-mode peak (see tests/test_frf.py for the linear-limit check).",
+        f"- Each study is one compiled program (vmap over values x seeds) run in chunks of "
+        f"{settings.chunk} values on {settings.workers} thread(s). Time of this run: "
+        f"{timings['total_wall_s'] / 60:.1f} min wall, {timings['total_cpu_s'] / 60:.1f} min CPU on "
+        f"{os.cpu_count()} cores ({platform.machine()}); per study: "
+        + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items() if not k.startswith("total")) + ".",
+    ]
+    if failures:
+        lines.append(f"- **{len(failures)} solver failure(s)** — reported in the studies below.")
+    else:
+        lines.append("- No solve failed, including the extremes of every range (zero values included).")
+    lines.append("")
+    return lines
+
+
+def _footer(settings: Settings) -> list[str]:
+    return [
+        "## Caveats",
+        "",
+        f"- Monte-Carlo size: {settings.seeds} seeds of {settings.duration_s - settings.transient_s:g} s. "
+        "Differences smaller than the confidence intervals are not resolved; the paired ratios cancel "
+        "most of the road-to-road variation, the absolute RMS values do not.",
+        "- The parameters marked [assumed] in MODEL.md §3 (contact and mesh stiffness and damping, node "
+        "mass) are not given by the source; their section above shows how much the ratios move with them.",
+        "- Friction and dead-zones are smoothed with the widths of the [smoothing] config section; "
+        "very small friction or clearance values are resolved only down to those widths.",
+        "",
+    ]

@@ -1,0 +1,26 @@
+"""Identification from measured data: fit the declared actuator model, trace the residual to a
+missing physical effect, add it, and report the error before and after.
+
+Modules (one concept each):
+
+    io          dataset reading and validation (manifest.toml + CSV records)
+    emps, brfd  adapters for the real datasets of ../shared/data/real
+    preprocess  smoothing filter and derivatives (the well-posed rigid-contact formulation)
+    drive       the declared bench models (drive, sf, pf) built from atid_jax.elements
+    effects     the library of candidate physical effects
+    model       declared model + effects as one parameter vector
+    fit         Levenberg-Marquardt least squares through the JAX model (optimistix)
+    residual    noise floor, spectra, state dependence, unnamed sparse correction
+    loop        the fit -> trace -> add -> refit loop
+    report      report.json, figures and the stdout summary
+    synth       synthetic datasets with undeclared effects (tests, notebook)
+    command     ``python -m atid_jax identify``
+
+See docs/identification.md.
+"""
+
+from .io import Dataset, Record, load_dataset
+from .loop import IdentifyResult, identify
+from .settings import Settings, load_settings
+
+__all__ = ["Dataset", "IdentifyResult", "Record", "Settings", "identify", "load_dataset", "load_settings"]

@@ -1,0 +1,64 @@
+"""``python -m atid_jax identify DATASET --out DIR``: the whole identification loop.
+
+Reads the dataset (manifest folder, or the EMPS / BRFD folders of ../shared/data/real), fits
+the declared model, traces the held-out residual to the library effects, adds those that
+explain it, and writes DIR/report.json (atomically) and four PNG figures; a summary goes to
+stdout (``--json``: the report itself). Bad input raises `DatasetError` / `ConfigError`, which
+the CLI prints as one line with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..errors import ConfigError
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "identify",
+        help="fit the declared actuator model to measured data, trace the residual to missing effects",
+        description=(
+            "Fit the declared actuator model (sf, pf or drive) to a bench dataset by least squares, "
+            "analyse the held-out residual, add the library effects that explain it (offset, "
+            "asymmetric_friction, stribeck_friction, load_dependent_friction, position_periodic, "
+            "quadratic_damping, series_compliance, motor_lag, temperature_drift), and report the "
+            "validation error before and after. See docs/identification.md."
+        ),
+    )
+    p.add_argument("dataset", metavar="DATASET",
+                   help="dataset folder with manifest.toml (or the EMPS / BRFD folder of ../shared/data/real)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder for report.json and the figures")
+    p.add_argument("--config", default=None, help="identification settings TOML (default: configs/identify.toml)")
+    p.add_argument("--no-figures", action="store_true", help="write report.json only")
+    p.add_argument("--json", action="store_true", help="print the report as JSON instead of the summary")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from .io import load_dataset
+    from .loop import identify
+    from .report import summary, write_report
+    from .settings import load_settings
+
+    settings = load_settings(args.config)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
+    dataset = load_dataset(args.dataset)
+    log = None if args.quiet or args.json else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    result = identify(dataset, settings, log=log)
+    report = write_report(result, out, figures=not args.no_figures)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(summary(report))
+        print(f"report: {out / 'report.json'}")
+    return 0

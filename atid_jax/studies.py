@@ -1,0 +1,640 @@
+r"""The studies of the source (MODEL.md §6) as vectorised sensitivity sweeps.
+
+A sweep of one parameter is one compiled computation: the swept leaf of `Params` is replaced
+by an array (``eqx.tree_at``) and the seed-vmapped solve is vmapped over it, so a chunk of
+``chunk`` values x ``seeds`` roads is one call of one compiled program. The values are cut into
+chunks of identical shape (the last one padded by repeating its last value, which is then
+dropped), so every chunk reuses the same compiled program and a progress bar can advance
+between them. Chunks may run on several threads (``workers``): XLA releases the GIL, so two
+chunks use two cores.
+
+Ratios (MODEL.md §5): the swept model divided by a reference model on the same roads (same
+seeds, bit for bit):
+
+    screw (and any non-gear) parameters   nonlinear / linear (the ideal-inerter time-domain model)
+    gear parameters (model "pf")          PF / SF
+
+The ratio of every seed is formed first, and its mean and Student-t 95 % interval over seeds
+are reported (the common road cancels most of the Monte-Carlo noise). When the reference model
+does not depend on the swept parameter (linear for screw, motor, gear and smoothing leaves; SF
+for gear leaves) it is solved once, with one value; otherwise it is swept alongside.
+
+Amplitude-frequency characteristics of every swept value come from the same runs
+(`atid_jax.frf.h1`), as do the actuator peak and RMS power.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import frf as frf_mod
+from . import metrics as metrics_mod
+from .errors import ConfigError, SolverError
+from .params import SECTIONS, Params, as_dict, field_names, rule_of
+from .simulate import Run, check, roads_for_seeds, solve
+
+__all__ = [
+    "RATIO_METRICS",
+    "FRF_CHANNELS",
+    "Study",
+    "STUDIES",
+    "parse_param",
+    "parse_values",
+    "reference_model",
+    "batched_params",
+    "sweep_program",
+    "SweepResult",
+    "sweep",
+    "run_study",
+    "ComparisonResult",
+    "compare_models",
+]
+
+RATIO_METRICS = ("rms_body_acc_m_s2", "rms_tire_load_N")
+FRF_CHANNELS = ("road_velocity_m_s",) + frf_mod.OUTPUTS
+# sections whose leaves shape the road realisations or the compiled program: not sweepable
+_UNSWEEPABLE = {"road": "it defines the road realisations (compare roads with --set instead)",
+                "solver": "its fields are static settings of the compiled program"}
+
+
+# --------------------------------------------------------------------------- parameters
+def parse_param(param: str) -> tuple[str, str]:
+    """``"section.name"`` -> (section, name), or a `ConfigError` saying what is sweepable."""
+    if not isinstance(param, str) or param.count(".") != 1:
+        raise ConfigError(f"--param {param!r}: expected SECTION.NAME, e.g. screw.static_friction_Nm")
+    sec, name = param.split(".")
+    if sec not in SECTIONS:
+        raise ConfigError(
+            f"--param {param!r}: unknown section {sec!r}; expected one of {', '.join(SECTIONS)}"
+        )
+    if name not in field_names(sec):
+        raise ConfigError(
+            f"--param {param!r}: unknown key {sec}.{name}; expected one of {', '.join(field_names(sec))}"
+        )
+    if sec in _UNSWEEPABLE:
+        raise ConfigError(f"--param {param!r}: [{sec}] cannot be swept: {_UNSWEEPABLE[sec]}")
+    field = next(f for f in dataclasses.fields(SECTIONS[sec]) if f.name == name)
+    kind = rule_of(sec, name).kind
+    if field.metadata.get("static", False) or kind != "float":
+        what = {"int": "an integer", "str": "a string", "bool": "a switch", "float_list": "a list"}.get(
+            kind, "a static")
+        raise ConfigError(
+            f"--param {param!r}: {sec}.{name} is {what} setting that shapes the compiled model and "
+            "cannot be swept; expected a numeric (float) parameter"
+        )
+    return sec, name
+
+
+def parse_values(param: str, values: str | Sequence[float]) -> np.ndarray:
+    """Parse ``"v1,v2,..."`` (or a sequence) and check every value against the field's rule."""
+    sec, name = parse_param(param)
+    rule = rule_of(sec, name)
+    if isinstance(values, str):
+        items = [s.strip() for s in values.split(",")]
+        if not values.strip() or any(s == "" for s in items):
+            raise ConfigError(
+                f"--values {values!r}: expected a comma-separated list of numbers, e.g. 0,0.1,0.2"
+            )
+        out = []
+        for s in items:
+            try:
+                out.append(float(s))
+            except ValueError:
+                raise ConfigError(
+                    f"--values: {s!r} for {param} is not a number; expected {rule.expected()}"
+                ) from None
+    else:
+        out = [float(v) for v in values]
+    if not out:
+        raise ConfigError(f"--values for {param}: expected at least one value")
+    for v in out:
+        bad = not math.isfinite(v)
+        if rule.low is not None:
+            bad |= v < rule.low or (rule.low_open and v == rule.low)
+        if rule.high is not None:
+            bad |= v > rule.high or (rule.high_open and v == rule.high)
+        if bad:
+            raise ConfigError(f"--values: {param} = {v!r}: expected {rule.expected()}")
+    return np.asarray(out, dtype=np.float64)
+
+
+def reference_model(model: str, param: str) -> str:
+    """The denominator of the source's ratios: SF for gear parameters of PF, else linear."""
+    sec, _ = parse_param(param)
+    if sec == "gear":
+        if model != "pf":
+            raise ConfigError(
+                f"--param {param} with --model {model}: gear parameters act only in the planetary "
+                "flywheel; expected --model pf"
+            )
+        return "sf"
+    if model not in ("sf", "pf"):
+        raise ConfigError(f"--model {model!r}: expected 'sf' or 'pf' (the linear model is the reference)")
+    return "linear"
+
+
+def _depends(model: str, param: str) -> bool:
+    """Does `model` depend on the parameter `param` at all?"""
+    sec, name = param.split(".")
+    if model == "linear":
+        return sec in ("vehicle", "tid", "control")
+    if model == "sf":
+        return sec != "gear" and name not in ("planet_speed_width_rad_s", "mesh_force_width_N")
+    return True
+
+
+def _getter(param: str):
+    sec, name = param.split(".")
+    return lambda q: getattr(getattr(q, sec), name)
+
+
+def numeric_leaves(p: Params) -> list[str]:
+    """Every sweepable parameter (``section.name`` of a non-static float field)."""
+    out = []
+    for sec, cls in SECTIONS.items():
+        if sec in _UNSWEEPABLE:
+            continue
+        for f in dataclasses.fields(cls):
+            if not f.metadata.get("static", False) and f.metadata["rule"].kind == "float":
+                out.append(f"{sec}.{f.name}")
+    return out
+
+
+def batched_params(p: Params, param: str, values) -> Params:
+    """`p` with the swept leaf replaced by `values` (``eqx.tree_at``), shape (V,).
+
+    Every other numeric leaf is broadcast to shape (V,) too, so that the vmap axes (every array
+    leaf, axis 0) and hence the compiled program are the same whichever leaf is swept: one
+    program per (model, chunk size, seeds, static config) serves every sweep of a model.
+    """
+    values = jnp.asarray(values, dtype=jnp.float64)
+    names = numeric_leaves(p)
+    where = lambda q: tuple(_getter(n)(q) for n in names)
+    full = tuple(values if n == param else jnp.full(values.shape, float(_getter(n)(p))) for n in names)
+    return eqx.tree_at(where, p, full)
+
+
+# --------------------------------------------------------------------------- engine
+def _reduce(run: Run) -> dict[str, Any]:
+    """What a sweep keeps of a batch of solves (seeds on the leading axis)."""
+    finite = jnp.ones(run.result.shape, dtype=bool)
+    for ch in run.channels.values():
+        finite &= jnp.all(jnp.isfinite(ch), axis=-1)
+    return {
+        "metrics": metrics_mod.per_seed_metrics(run.channels),
+        "channels": {k: run.channels[k] for k in FRF_CHANNELS},
+        "result": run.result,
+        "num_steps": run.num_steps,
+        "finite": finite,
+    }
+
+
+@eqx.filter_jit
+def sweep_program(model: str, pb: Params, roads) -> dict[str, Any]:
+    """The compiled sweep: vmap over the batched parameters `pb` x vmap over `roads`.
+
+    `pb` comes from `batched_params` (every array leaf has the value axis first). Pure and
+    jittable; every leaf of the result has leading axes (values, seeds).
+    """
+
+    def one_value(pv: Params):
+        return _reduce(jax.vmap(lambda r: solve(model, pv, r))(roads))
+
+    return eqx.filter_vmap(one_value, in_axes=eqx.if_array(0))(pb)
+
+
+DEFAULT_CHUNK = 2  # values per compiled call: every call (and every model's program) has this shape
+_COMPILED: dict[Any, Any] = {}
+_REFERENCE_CACHE: dict[Any, Any] = {}  # reference runs shared by sweeps (same config and seeds)
+
+
+def _compiled(model: str, pb: Params, roads):
+    """The compiled `sweep_program` for these shapes and static settings (compiled once, cached)."""
+    dyn, stat = eqx.partition(pb, eqx.is_array)
+    key = (
+        model, stat, jax.tree_util.tree_structure(dyn),
+        tuple((a.shape, str(a.dtype)) for a in jax.tree_util.tree_leaves((dyn, roads))),
+        roads.dt_s,
+    )
+    try:
+        hit = _COMPILED.get(key)
+    except TypeError:  # unhashable static content: no caching
+        return sweep_program.lower(model, pb, roads).compile(), None
+    if hit is None:
+        hit = sweep_program.lower(model, pb, roads).compile()
+        _COMPILED[key] = hit
+        return hit, None
+    return hit, "cached"
+
+
+def _chunks(values: np.ndarray, chunk: int) -> list[tuple[np.ndarray, int]]:
+    """Equal-shape chunks (last padded with its last value) and the count of real values in each."""
+    out = []
+    for i in range(0, len(values), chunk):
+        part = values[i : i + chunk]
+        n = len(part)
+        if n < chunk:
+            part = np.concatenate([part, np.full(chunk - n, part[-1])])
+        out.append((part, n))
+    return out
+
+
+def _run_chunked(model, p, param, values, roads, chunk, workers, bar, compile_times):
+    """Run `sweep_program` over `values` in chunks; concatenate the results on the value axis."""
+    parts = _chunks(values, chunk)
+    t0 = time.perf_counter()
+    compiled, _ = _compiled(model, batched_params(p, param, parts[0][0]), roads)
+    compile_times.append(time.perf_counter() - t0)
+
+    def go(item):
+        vals, n = item
+        out = compiled(model, batched_params(p, param, vals), roads)
+        out = jax.tree_util.tree_map(lambda a: np.asarray(a)[:n], out)
+        return out, n
+
+    results = []
+    if workers <= 1 or len(parts) == 1:
+        for item in parts:
+            res, n = go(item)
+            results.append(res)
+            if bar is not None:
+                bar.update(n)
+    else:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            for res, n in pool.map(go, parts):
+                results.append(res)
+                if bar is not None:
+                    bar.update(n)
+    return jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=0), *results)
+
+
+def _failures(out, model, p, param, values) -> list[str]:
+    """Messages of `simulate.check` for every value whose solve failed (empty if all good)."""
+    msgs = []
+    bad = (out["result"] != 0) | ~out["finite"]
+    for i in np.flatnonzero(bad.any(axis=1)):
+        run = Run({k: v[i] for k, v in out["channels"].items()}, out["result"][i], out["num_steps"][i])
+        pv = eqx.tree_at(_getter(param), p, float(values[i]))
+        try:
+            check(run, model, pv, what=f"at {param} = {values[i]:g}")
+            msgs.append(f"solve failed for model {model!r} at {param} = {values[i]:g} (non-finite output)")
+        except SolverError as exc:
+            msgs.append(str(exc))
+    return msgs
+
+
+@dataclasses.dataclass
+class SweepResult:
+    """A sweep's raw per-seed results and everything derived from them (NumPy)."""
+
+    model: str
+    reference_model: str
+    param: str
+    values: np.ndarray  # (V,)
+    seeds: np.ndarray  # (S,)
+    metrics: dict[str, np.ndarray]  # (V, S)
+    reference_metrics: dict[str, np.ndarray]  # (V, S) (broadcast when the reference is shared)
+    frf: frf_mod.H1Estimate  # batched over values
+    reference_frf: frf_mod.H1Estimate  # batched over values (or 1)
+    failures: list[str]
+    num_steps: np.ndarray  # (V, S)
+    reference_num_steps: np.ndarray
+    compile_s: float
+    run_s: float
+    params: Params
+
+    @property
+    def ratio_per_seed(self) -> dict[str, np.ndarray]:
+        """Per-seed ratio model / reference, (V, S), for every metric of the reference too."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return {k: self.metrics[k] / self.reference_metrics[k] for k in RATIO_METRICS}
+
+    def ratio(self) -> dict[str, list[metrics_mod.Estimate]]:
+        """Mean and 95 % CI over seeds of the per-seed ratio, for each value."""
+        return {k: _estimates(v) for k, v in self.ratio_per_seed.items()}
+
+    def estimates(self, which: str = "model") -> dict[str, list[metrics_mod.Estimate]]:
+        src = self.metrics if which == "model" else self.reference_metrics
+        return {k: _estimates(v) for k, v in src.items()}
+
+    def index_of(self, value: float) -> int:
+        """Index of the swept value closest (relatively) to `value`."""
+        return int(np.argmin(np.abs(self.values - value) / max(abs(value), 1e-300)))
+
+    def to_json(self, include_frf: bool = True) -> dict:
+        ratio = self.ratio()
+        out = {
+            "param": self.param,
+            "model": self.model,
+            "reference_model": self.reference_model,
+            "values": self.values.tolist(),
+            "seeds": self.seeds.tolist(),
+            "duration_s": self.params.solver.duration_s,
+            "transient_s": self.params.solver.transient_s,
+            "r_kg": self.params.control.r_kg,
+            "ratio": {k: [_num(e.mean) for e in v] for k, v in ratio.items()},
+            "ratio_ci95": {k: [[_num(x) for x in e.ci95] for e in v] for k, v in ratio.items()},
+            "metrics": _estimates_json(self.estimates("model")),
+            "reference_metrics": _estimates_json(self.estimates("reference")),
+            "failures": self.failures,
+            "solver": {
+                "method": self.params.solver.method,
+                "rtol": self.params.solver.rtol,
+                "atol": self.params.solver.atol,
+                "median_steps": [float(np.median(s)) for s in self.num_steps],
+            },
+            "timing": {"compile_s": self.compile_s, "run_s": self.run_s},
+        }
+        if include_frf:
+            out["characteristics"] = {
+                "model": [self.frf.select(i).as_dict() for i in range(len(self.values))],
+                "reference": [self.reference_frf.select(i).as_dict()
+                              for i in range(self.reference_frf.gain[frf_mod.OUTPUTS[0]].shape[0])],
+            }
+        return out
+
+
+def _num(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _estimates(x: np.ndarray) -> list[metrics_mod.Estimate]:
+    out = []
+    for row in np.asarray(x):
+        if np.all(np.isfinite(row)):
+            out.append(metrics_mod.estimate(row))
+        else:
+            nan = float("nan")
+            out.append(metrics_mod.Estimate(nan, (nan, nan), nan, int(row.size)))
+    return out
+
+
+def _estimates_json(est: dict[str, list[metrics_mod.Estimate]]) -> dict:
+    return {
+        k: {"mean": [_num(e.mean) for e in v], "ci95": [[_num(x) for x in e.ci95] for e in v]}
+        for k, v in est.items()
+    }
+
+
+def _frf_of(out, p: Params, segment_s: float) -> frf_mod.H1Estimate:
+    ch = out["channels"]
+    return frf_mod.h1(
+        ch["road_velocity_m_s"], {k: ch[k] for k in frf_mod.OUTPUTS}, p.solver.save_rate_hz, segment_s
+    )
+
+
+def _seeds_of(p: Params, seeds) -> np.ndarray:
+    if seeds is None:
+        return np.arange(p.solver.first_seed, p.solver.first_seed + p.solver.seeds)
+    if isinstance(seeds, int):
+        return np.arange(p.solver.first_seed, p.solver.first_seed + seeds)
+    return np.asarray(seeds)
+
+
+def sweep(
+    model: str,
+    p: Params,
+    param: str,
+    values,
+    seeds=None,
+    *,
+    chunk: int | None = None,
+    workers: int = 1,
+    progress: bool = False,
+    raise_on_failure: bool = True,
+    segment_s: float = frf_mod.DEFAULT_SEGMENT_S,
+    reference: str | None = None,
+) -> SweepResult:
+    """Sweep `param` over `values` for `model` (vmapped values x seeds), with its reference.
+
+    seeds: None (the config's ``solver.seeds`` from ``solver.first_seed``), a count, or the seeds.
+    chunk: values per compiled call (default `DEFAULT_CHUNK`); workers: threads running chunks.
+    raise_on_failure: raise `SolverError` naming every failed value; else keep NaN and list them
+    in ``failures``.
+    """
+    values = parse_values(param, values)
+    ref = reference if reference is not None else reference_model(model, param)
+    seeds = _seeds_of(p, seeds)
+    if seeds.size < 1:
+        raise ConfigError("seeds: expected at least one road seed")
+    chunk = DEFAULT_CHUNK if chunk is None else int(chunk)
+    if chunk < 1:
+        raise ConfigError(f"chunk = {chunk}: expected an integer >= 1")
+    roads = roads_for_seeds(p, jnp.asarray(seeds, dtype=jnp.uint32))
+    ref_values = values if _depends(ref, param) else values[:1]
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(values) + len(ref_values), unit="value",
+                   desc=f"{model} {param} ({len(seeds)} seeds x {p.solver.duration_s:g} s)")
+    compile_times: list[float] = []
+    t0 = time.perf_counter()
+    try:
+        out = _run_chunked(model, p, param, values, roads, chunk, workers, bar, compile_times)
+        ref_key = None
+        if len(ref_values) == 1:  # the reference does not depend on the swept value: reuse it
+            ref_key = (ref, json.dumps(as_dict(p), sort_keys=True), tuple(int(s) for s in seeds), segment_s)
+        ref_out = _REFERENCE_CACHE.get(ref_key) if ref_key is not None else None
+        if ref_out is None:
+            ref_out = _run_chunked(ref, p, param, ref_values, roads, chunk,
+                                   workers, bar, compile_times)
+            if ref_key is not None:
+                _REFERENCE_CACHE[ref_key] = ref_out
+        elif bar is not None:
+            bar.update(len(ref_values))
+    finally:
+        if bar is not None:
+            bar.close()
+    total = time.perf_counter() - t0
+    failures = _failures(out, model, p, param, values) + _failures(ref_out, ref, p, param, ref_values)
+    if failures and raise_on_failure:
+        raise SolverError("; ".join(failures))
+    V = len(values)
+    ref_metrics = {k: np.broadcast_to(v, (V,) + v.shape[1:]) for k, v in ref_out["metrics"].items()}
+    bad = (out["result"] != 0) | ~out["finite"]
+    bad_ref = np.broadcast_to((ref_out["result"] != 0) | ~ref_out["finite"], bad.shape)
+    mets = {k: np.where(bad, np.nan, v) for k, v in out["metrics"].items()}
+    ref_metrics = {k: np.where(bad_ref, np.nan, v) for k, v in ref_metrics.items()}
+    return SweepResult(
+        model=model, reference_model=ref, param=param, values=values, seeds=np.asarray(seeds),
+        metrics=mets, reference_metrics=ref_metrics,
+        frf=_frf_of(out, p, segment_s), reference_frf=_frf_of(ref_out, p, segment_s),
+        failures=failures, num_steps=out["num_steps"], reference_num_steps=ref_out["num_steps"],
+        compile_s=sum(compile_times), run_s=total - sum(compile_times), params=p,
+    )
+
+
+# --------------------------------------------------------------------------- the seven studies
+@dataclasses.dataclass(frozen=True)
+class Study:
+    """One study of MODEL.md §6: a swept parameter, its range and the characteristics' values."""
+
+    key: str
+    number: int
+    title: str
+    param: str
+    model: str
+    values: tuple[float, ...]  # the sweep (default size), including `characteristic_values`
+    characteristic_values: tuple[float, ...]
+    unit: str
+    symbol: str
+    zoom_hz: tuple[float, float] | None = None  # magnified view of the characteristics
+
+    @property
+    def reference(self) -> str:
+        return reference_model(self.model, self.param)
+
+
+STUDIES: dict[str, Study] = {
+    s.key: s
+    for s in (
+        Study("screw_static_friction", 2, "Screw static friction", "screw.static_friction_Nm", "sf",
+              (0.0, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0), (0.05, 0.1, 0.2), "N·m", "T_c"),
+        Study("screw_viscous_friction", 3, "Screw viscous friction", "screw.viscous_friction_Nms", "sf",
+              (0.0, 6.8e-4, 1.4e-3, 2.7e-3, 0.01, 0.03), (6.8e-4, 1.4e-3, 2.7e-3), "N·m·s/rad", "T_v"),
+        Study("screw_clearance", 4, "Screw-nut clearance", "screw.clearance_m", "sf",
+              (0.0, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3), (1e-5, 1e-6, 1e-7), "m", "ε", zoom_hz=(1.0, 2.0)),
+        Study("gear_static_friction", 5, "Gear static friction", "gear.static_friction_Nm", "pf",
+              (0.0, 8e-5, 4e-4, 8e-4, 4e-3, 8e-3), (8e-4, 4e-4, 8e-5), "N·m", "T_fpm"),
+        Study("gear_viscous_friction", 6, "Gear viscous friction", "gear.viscous_friction_Nms", "pf",
+              (0.0, 1.4e-5, 6.8e-5, 1.4e-4, 7e-4, 1.4e-3), (1.4e-4, 6.8e-5, 1.4e-5), "N·m·s/rad", "T_fpv"),
+        Study("gear_backlash", 7, "Gear backlash", "gear.backlash_m", "pf",
+              (0.0, 1.8e-6, 1.8e-5, 1.8e-4, 1e-3, 2e-3), (1.8e-6, 1.8e-5, 1.8e-4), "m", "g_r"),
+    )
+}
+
+
+def study_values(study: Study, n: int | None = None) -> tuple[float, ...]:
+    """The sweep values of `study`, or `n` of them (always the ends and the characteristic values)."""
+    vals = sorted(set(study.values) | set(study.characteristic_values))
+    if n is None or n >= len(vals):
+        return tuple(vals)
+    must = {vals[0], vals[-1], *study.characteristic_values}
+    rest = [v for v in vals if v not in must]
+    keep = sorted(must | set(rest[: max(0, n - len(must))]))
+    return tuple(keep)
+
+
+def run_study(study: Study | str, p: Params, seeds=None, values=None, **kw) -> SweepResult:
+    """Run one of `STUDIES` (one compiled sweep plus its reference)."""
+    st = STUDIES[study] if isinstance(study, str) else study
+    vals = study_values(st) if values is None else values
+    return sweep(st.model, p, st.param, vals, seeds, **kw)
+
+
+# --------------------------------------------------------------------------- study 1
+COMPARE_METRICS = ("rms_body_acc_m_s2", "rms_tire_load_N", "rms_suspension_travel_m",
+                   "rms_power_W", "peak_power_W")
+
+
+@dataclasses.dataclass
+class ComparisonResult:
+    """Study 1: linear vs SF vs PF at several r (same seeds for all)."""
+
+    r_values: np.ndarray  # (R,)
+    models: tuple[str, ...]
+    seeds: np.ndarray
+    metrics: dict[str, dict[str, np.ndarray]]  # model -> metric -> (R, S)
+    frf: dict[str, frf_mod.H1Estimate]  # model -> batched over r
+    exact_rms: list[dict[str, float]]  # linear model, per r
+    failures: list[str]
+    compile_s: float
+    run_s: float
+    params: Params
+
+    def estimates(self, model: str) -> dict[str, list[metrics_mod.Estimate]]:
+        return {k: _estimates(v) for k, v in self.metrics[model].items()}
+
+    def ratio(self, model: str, reference: str = "linear") -> dict[str, list[metrics_mod.Estimate]]:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return {k: _estimates(self.metrics[model][k] / self.metrics[reference][k]) for k in RATIO_METRICS}
+
+    def to_json(self, include_frf: bool = True) -> dict:
+        out = {
+            "r_kg": self.r_values.tolist(),
+            "models": list(self.models),
+            "seeds": self.seeds.tolist(),
+            "duration_s": self.params.solver.duration_s,
+            "metrics": {m: _estimates_json({k: _estimates(v) for k, v in d.items()})
+                        for m, d in self.metrics.items()},
+            "ratio_to_linear": {
+                m: {k: [[_num(e.mean), *(_num(x) for x in e.ci95)] for e in v]
+                    for k, v in self.ratio(m).items()}
+                for m in self.models if m != "linear"
+            },
+            "exact_linear": self.exact_rms,
+            "failures": self.failures,
+            "timing": {"compile_s": self.compile_s, "run_s": self.run_s},
+        }
+        if include_frf:
+            out["characteristics"] = {
+                m: [e.select(i).as_dict() for i in range(len(self.r_values))] for m, e in self.frf.items()
+            }
+        return out
+
+
+def compare_models(
+    p: Params,
+    seeds=None,
+    r_values: Sequence[float] = (0.0, 300.0),
+    models: Sequence[str] = ("linear", "sf", "pf"),
+    *,
+    chunk: int = DEFAULT_CHUNK,
+    workers: int = 1,
+    progress: bool = False,
+    raise_on_failure: bool = True,
+    segment_s: float = frf_mod.DEFAULT_SEGMENT_S,
+) -> ComparisonResult:
+    """Study 1: every model at every r, one compiled sweep of control.r_kg per model."""
+    from .linear import exact_rms
+
+    seeds = _seeds_of(p, seeds)
+    r_values = parse_values("control.r_kg", r_values)
+    roads = roads_for_seeds(p, jnp.asarray(seeds, dtype=jnp.uint32))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(models) * len(r_values), unit="run",
+                   desc=f"models x r ({len(seeds)} seeds x {p.solver.duration_s:g} s)")
+    compile_times: list[float] = []
+    t0 = time.perf_counter()
+    outs = {}
+    try:
+        for m in models:
+            outs[m] = _run_chunked(m, p, "control.r_kg", r_values, roads, chunk, workers, bar,
+                                   compile_times)
+    finally:
+        if bar is not None:
+            bar.close()
+    total = time.perf_counter() - t0
+    failures = []
+    for m, o in outs.items():
+        failures += _failures(o, m, p, "control.r_kg", r_values)
+    if failures and raise_on_failure:
+        raise SolverError("; ".join(failures))
+    mets = {}
+    for m, o in outs.items():
+        bad = (o["result"] != 0) | ~o["finite"]
+        mets[m] = {k: np.where(bad, np.nan, v) for k, v in o["metrics"].items()}
+    exact = []
+    for r in r_values:
+        pr = eqx.tree_at(lambda q: q.control.r_kg, p, float(r))
+        exact.append({k: float(v) for k, v in exact_rms(pr).items()})
+    return ComparisonResult(
+        r_values=r_values, models=tuple(models), seeds=seeds, metrics=mets,
+        frf={m: _frf_of(o, p, segment_s) for m, o in outs.items()}, exact_rms=exact,
+        failures=failures, compile_s=sum(compile_times), run_s=total - sum(compile_times), params=p,
+    )

@@ -1,0 +1,457 @@
+"""The optimisation config: one TOML file, validated into a frozen `Settings`.
+
+Layout (see configs/optimise.toml for every key with its rationale)::
+
+    [optimise]        model, engine, base config, seeds (optimisation and validation), out dir
+    [vehicle] ...     partial overrides of the base model config (same keys as configs/paper.toml)
+    [design]          "section.field" = { low, high, scale = "log" | "linear", init, enabled }
+    [objective]       weights of the normalised cost terms
+    [constraints]     method, safety margins, which constraints, their limits
+    [relations.*]     the declared physical couplings (flywheel sizing, screw preload)
+    [optimiser]       optax method, learning rate and schedule, iterations, checkpoints
+    [pareto]          weight vectors of the vectorised Pareto run
+
+Every error is a `ConfigError` naming the file, the key, the value and what was expected.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from atid_jax.config import from_dict, read_toml
+from atid_jax.errors import ConfigError
+from atid_jax.params import SECTIONS, Params, field_names, rule_of
+
+__all__ = [
+    "Variable",
+    "Flywheel",
+    "Preload",
+    "ConstraintsSpec",
+    "OptimiserSpec",
+    "ParetoSpec",
+    "Settings",
+    "load_settings",
+    "CONSTRAINTS",
+    "OBJECTIVE_TERMS",
+]
+
+# objective term -> (metric normalised, what it measures)
+OBJECTIVE_TERMS = {
+    "body_acc": "RMS body acceleration / passive-TID reference (ride comfort)",
+    "tire_load": "RMS dynamic tyre load / passive-TID reference (road holding)",
+    "power": "RMS actuator power / rated motor power (energy)",
+}
+
+# constraint name -> (description, statistical: estimated from the random road)
+CONSTRAINTS: dict[str, tuple[str, bool]] = {
+    "motor_peak_torque": ("peak_sigma x RMS commanded motor torque <= motor peak torque", True),
+    "motor_rms_torque": ("RMS delivered motor torque <= rated torque (thermal)", True),
+    "motor_speed": ("peak_sigma x RMS motor speed <= rated speed", True),
+    "motor_power": ("RMS actuator (mechanical) power <= rated motor power", True),
+    "working_space": ("peak_sigma x RMS suspension travel <= working space", True),
+    "tire_load": ("peak_sigma x RMS dynamic tyre load <= static tyre load (wheel stays on the road)", True),
+    "flywheel_realisable": ("flywheel inertia J_fly = b (P / 2 pi)^2 - J_screw - J_motor >= minimum", False),
+    "flywheel_mass": ("flywheel mass <= mass limit (packaging, unsprung mass)", False),
+    "preload_friction": ("screw Coulomb torque >= preload-coupled minimum T_c,min(clearance, lead)", False),
+}
+
+_OPT_KEYS = {
+    "base", "model", "engine", "out", "seeds", "first_seed", "validation_seeds",
+    "validation_first_seed", "validation_duration_s",
+}
+_NON_MODEL = {"optimise", "design", "objective", "constraints", "relations", "optimiser", "pareto"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Variable:
+    """One design variable: the `Params` leaf `section.field`, its box and its scale."""
+
+    name: str  # "section.field"
+    low: float
+    high: float
+    scale: str  # "log" or "linear"
+    init: float  # physical units
+
+    @property
+    def section(self) -> str:
+        return self.name.split(".")[0]
+
+    @property
+    def field(self) -> str:
+        return self.name.split(".")[1]
+
+    def to_unit(self, x: float) -> float:
+        """Physical value -> normalised coordinate in [0, 1]."""
+        if self.scale == "log":
+            return math.log(x / self.low) / math.log(self.high / self.low)
+        return (x - self.low) / (self.high - self.low)
+
+
+@dataclasses.dataclass(frozen=True)
+class Flywheel:
+    """Flywheel sizing: keeping the inertance b at lead P needs J_total = b (P / 2 pi)^2."""
+
+    shape_factor: float  # J = shape_factor * m * R^2 (solid disc 0.5, thin ring 1.0)
+    radius_m: float
+    min_inertia_kgm2: float
+    mass_limit_kg: float
+    on_unsprung_mass: bool  # the flywheel turns in the housing on the wheel: its mass is unsprung
+
+
+@dataclasses.dataclass(frozen=True)
+class Preload:
+    """Screw-nut preload coupling (more preload: less clearance, more Coulomb torque).
+
+    Preload F needed to reduce the free play eps0 to the clearance eps:
+        F(eps) = F_eps ln(eps0 / eps)                     (eps <= eps0; residual play ~ exp(-F / F_eps))
+    Preload drag torque (NSK / THK catalogue form):
+        T_p = k_p F P / (2 pi),   k_p = k0 / sqrt(tan beta),   tan beta = P / (pi d0)
+    Minimum Coulomb torque:  T_c,min(eps, P) = T_c0 + T_p.
+    """
+
+    free_play_m: float  # eps0
+    play_decay_N: float  # F_eps
+    base_friction_Nm: float  # T_c0
+    screw_diameter_m: float  # d0
+    torque_coefficient: float  # k0
+
+
+@dataclasses.dataclass(frozen=True)
+class ConstraintsSpec:
+    method: str  # "augmented_lagrangian"
+    enabled: tuple[str, ...]
+    peak_sigma: float
+    safety_margin: float  # applied to the statistical constraints
+    limits: dict  # name -> limit value (physical units)
+    penalty: float  # rho of the augmented Lagrangian
+    penalty_growth: float
+    penalty_max: float
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimiserSpec:
+    method: str  # optax optimiser name
+    learning_rate: float  # in normalised coordinates (fraction of each box per step)
+    final_learning_rate: float  # exponential decay to this value at the last iteration
+    iterations: int
+    checkpoint_every: int
+    max_refusals: int
+
+
+@dataclasses.dataclass(frozen=True)
+class ParetoSpec:
+    weights: tuple[tuple[float, ...], ...]  # one weight vector per front point (OBJECTIVE_TERMS order)
+    terms: tuple[str, str]  # the two metrics on the front's axes
+    iterations: int
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    path: str
+    raw: dict  # the config file as read (for the result record)
+    params: Params  # base model parameters (paper design + the file's model overrides)
+    model: str
+    engine: str  # "time" (diffrax Monte-Carlo) or "exact" (linear model, Lyapunov H2)
+    out: str
+    variables: tuple[Variable, ...]
+    weights: tuple[float, ...]  # in OBJECTIVE_TERMS order
+    constraints: ConstraintsSpec
+    flywheel: Flywheel
+    preload: Preload
+    optimiser: OptimiserSpec
+    pareto: ParetoSpec
+    seeds: tuple[int, ...]
+    validation_seeds: tuple[int, ...]
+    validation_params: Params  # as params, with the validation duration
+
+    def digest(self) -> str:
+        """Hash of everything that determines the optimisation path (checked on --resume)."""
+        raw = copy.deepcopy(self.raw)
+        raw.get("optimise", {}).pop("out", None)
+        text = json.dumps(raw, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _fail(src: str, key: str, value: Any, expected: str) -> ConfigError:
+    return ConfigError(f"{src}: {key} = {value!r}: expected {expected}")
+
+
+def _num(src, key, value, low=None, high=None, low_open=False, integer=False) -> float:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if integer:
+        ok = ok and isinstance(value, int)
+    if ok:
+        v = float(value)
+        ok = math.isfinite(v)
+        if ok and low is not None:
+            ok = v > low if low_open else v >= low
+        if ok and high is not None:
+            ok = v <= high
+    if not ok:
+        parts = ["an integer" if integer else "a finite number"]
+        if low is not None:
+            parts.append(("> " if low_open else ">= ") + f"{low:g}")
+        if high is not None:
+            parts.append(f"<= {high:g}")
+        raise _fail(src, key, value, " ".join(parts))
+    return int(value) if integer else float(value)
+
+
+def _table(src, raw, key) -> dict:
+    t = raw.get(key, {})
+    if not isinstance(t, dict):
+        raise _fail(src, f"[{key}]", t, "a table")
+    return t
+
+
+def _keys(src, table: dict, where: str, allowed) -> None:
+    for k in table:
+        if k not in allowed:
+            raise ConfigError(f"{src}: unknown key {where}.{k}; expected one of {', '.join(sorted(allowed))}")
+
+
+def _merge_model(src: str, base: dict, raw: dict) -> dict:
+    merged = copy.deepcopy(base)
+    for sec, table in raw.items():
+        if sec in _NON_MODEL:
+            continue
+        if sec not in SECTIONS:
+            raise ConfigError(
+                f"{src}: unknown section [{sec}]; expected a model section "
+                f"({', '.join(SECTIONS)}) or one of {', '.join(sorted(_NON_MODEL))}"
+            )
+        if not isinstance(table, dict):
+            raise _fail(src, f"[{sec}]", table, "a table")
+        merged.setdefault(sec, {}).update(table)
+    return merged
+
+
+def _variables(src: str, raw: dict, params: Params, model: str) -> tuple[Variable, ...]:
+    table = _table(src, raw, "design")
+    out = []
+    for name, spec in table.items():
+        where = f"design.{name}"
+        if not isinstance(spec, dict):
+            raise _fail(src, where, spec, "a table { low, high, scale, init, enabled }")
+        _keys(src, spec, where, {"low", "high", "scale", "init", "enabled"})
+        enabled = spec.get("enabled", True)
+        if not isinstance(enabled, bool):
+            raise _fail(src, where + ".enabled", enabled, "true or false")
+        if name.count(".") != 1:
+            raise ConfigError(f"{src}: [design] key {name!r}: expected \"section.field\", e.g. \"screw.lead_m\"")
+        sec, fld = name.split(".")
+        if sec not in SECTIONS or fld not in field_names(sec):
+            raise ConfigError(f"{src}: [design] {name!r} is not a parameter of the model config")
+        rule = rule_of(sec, fld)
+        if _is_static(sec, fld):
+            raise ConfigError(f"{src}: [design] {name!r} is not a numeric (differentiable) parameter")
+        if not enabled:
+            continue
+        if name.startswith("gear.") and model != "pf":
+            raise ConfigError(
+                f"{src}: design variable {name!r} has no effect in model {model!r} (only the planetary "
+                f"flywheel 'pf' has a gear); set enabled = false or optimise.model = \"pf\""
+            )
+        if sec in ("screw",) and model == "linear" and fld != "lead_m":
+            raise ConfigError(f"{src}: design variable {name!r} has no effect in the linear model")
+        scale = spec.get("scale", "log")
+        if scale not in ("log", "linear"):
+            raise _fail(src, where + ".scale", scale, "'log' or 'linear'")
+        low = _num(src, where + ".low", spec.get("low"), 0.0 if scale == "log" else None, low_open=scale == "log")
+        high = _num(src, where + ".high", spec.get("high"))
+        if not high > low:
+            raise _fail(src, where + ".high", high, f"> low = {low:g}")
+        if rule.low is not None and low < rule.low:
+            raise _fail(src, where + ".low", low, f"a value allowed for {name} ({rule.expected()})")
+        init = spec.get("init", float(getattr(getattr(params, sec), fld)))
+        init = _num(src, where + ".init", init)
+        if not low <= init <= high:
+            raise _fail(src, where + ".init", init, f"inside [low, high] = [{low:g}, {high:g}]")
+        out.append(Variable(name, low, high, scale, init))
+    if not out:
+        raise ConfigError(f"{src}: [design] enables no variable")
+    return tuple(out)
+
+
+def _is_static(sec: str, fld: str) -> bool:
+    """True for a field that is not a differentiable pytree leaf (static, or not a float)."""
+    f = {f.name: f for f in dataclasses.fields(SECTIONS[sec])}[fld]
+    return bool(f.metadata.get("static", False)) or f.metadata["rule"].kind != "float"
+
+
+def _seeds(src, key, n, first) -> tuple[int, ...]:
+    n = _num(src, f"optimise.{key}", n, 1, integer=True)
+    first = _num(src, f"optimise.{key.replace('seeds', 'first_seed')}", first, 0, integer=True)
+    return tuple(range(first, first + n))
+
+
+def load_settings(path: str | Path, overrides: dict | None = None) -> Settings:
+    """Read and validate an optimisation config. `overrides`: {"table.key": value} (tests, CLI)."""
+    path = Path(path)
+    src = str(path)
+    raw = read_toml(path)
+    for key, value in (overrides or {}).items():
+        parts = key.split(".")
+        t = raw
+        for p_ in parts[:-1]:
+            t = t.setdefault(p_, {})
+        t[parts[-1]] = value
+    opt = _table(src, raw, "optimise")
+    _keys(src, opt, "optimise", _OPT_KEYS)
+    base_name = opt.get("base", "paper.toml")
+    base_path = (path.parent / base_name) if not Path(base_name).is_absolute() else Path(base_name)
+    base = read_toml(base_path)
+    merged = _merge_model(src, base, raw)
+    params = from_dict(merged, source=f"{src} (over {base_path})")
+
+    model = opt.get("model", "sf")
+    if model not in ("linear", "sf", "pf"):
+        raise _fail(src, "optimise.model", model, "'linear', 'sf' or 'pf'")
+    engine = opt.get("engine", "exact" if model == "linear" else "time")
+    if engine not in ("time", "exact"):
+        raise _fail(src, "optimise.engine", engine, "'time' or 'exact'")
+    if engine == "exact" and model != "linear":
+        raise ConfigError(f"{src}: optimise.engine = 'exact' needs optimise.model = 'linear' (got {model!r})")
+    out = opt.get("out", "runs/" + path.stem)
+    if not isinstance(out, str) or not out:
+        raise _fail(src, "optimise.out", out, "a folder path")
+
+    seeds = _seeds(src, "seeds", opt.get("seeds", params.solver.seeds), opt.get("first_seed", params.solver.first_seed))
+    vseeds = _seeds(src, "validation_seeds", opt.get("validation_seeds", len(seeds)),
+                    opt.get("validation_first_seed", 1_000_000))
+    if set(seeds) & set(vseeds):
+        raise ConfigError(
+            f"{src}: the validation seeds {vseeds[0]}..{vseeds[-1]} overlap the optimisation seeds "
+            f"{seeds[0]}..{seeds[-1]}: validation must use roads never seen by the optimiser"
+        )
+    vdur = opt.get("validation_duration_s", params.solver.duration_s)
+    vdur = _num(src, "optimise.validation_duration_s", vdur, params.solver.transient_s, low_open=True)
+    vmerged = copy.deepcopy(merged)
+    vmerged["solver"]["duration_s"] = vdur
+    vparams = from_dict(vmerged, source=f"{src} (validation)")
+
+    variables = _variables(src, raw, params, model)
+
+    obj = _table(src, raw, "objective")
+    _keys(src, obj, "objective", set(OBJECTIVE_TERMS))
+    weights = tuple(_num(src, f"objective.{k}", obj.get(k, 0.0), 0.0) for k in OBJECTIVE_TERMS)
+    if sum(weights) <= 0:
+        raise ConfigError(f"{src}: [objective] weights are all zero; give at least one positive weight")
+
+    constraints = _constraints(src, raw, params)
+    rel = _table(src, raw, "relations")
+    _keys(src, rel, "relations", {"flywheel", "preload"})
+    flywheel = _flywheel(src, _table(src, rel, "flywheel"))
+    preload = _preload(src, _table(src, rel, "preload"))
+    optimiser = _optimiser(src, _table(src, raw, "optimiser"))
+    pareto = _pareto(src, _table(src, raw, "pareto"), optimiser)
+    return Settings(
+        src, raw, params, model, engine, out, variables, weights, constraints, flywheel, preload,
+        optimiser, pareto, seeds, vseeds, vparams,
+    )
+
+
+def _constraints(src, raw, params: Params) -> ConstraintsSpec:
+    t = _table(src, raw, "constraints")
+    _keys(src, t, "constraints", {"method", "enabled", "peak_sigma", "safety_margin", "limits", "penalty",
+                                  "penalty_growth", "penalty_max"})
+    method = t.get("method", "augmented_lagrangian")
+    if method != "augmented_lagrangian":
+        raise _fail(src, "constraints.method", method, "'augmented_lagrangian'")
+    enabled = t.get("enabled", list(CONSTRAINTS))
+    if not isinstance(enabled, list) or any(e not in CONSTRAINTS for e in enabled):
+        raise _fail(src, "constraints.enabled", enabled, "a list of: " + ", ".join(CONSTRAINTS))
+    limits_raw = t.get("limits", {})
+    m = params.motor
+    defaults = {
+        "motor_peak_torque_Nm": float(m.peak_torque_Nm),
+        "motor_rms_torque_Nm": float(m.rated_torque_Nm),
+        "motor_speed_rad_s": float(m.rated_speed_rpm) * 2 * math.pi / 60,
+        "motor_power_W": 400.0,
+        "working_space_m": 0.05,
+    }
+    _keys(src, limits_raw, "constraints.limits", set(defaults))
+    limits = {k: _num(src, f"constraints.limits.{k}", limits_raw.get(k, v), 0.0, low_open=True)
+              for k, v in defaults.items()}
+    return ConstraintsSpec(
+        method,
+        tuple(dict.fromkeys(enabled)),
+        _num(src, "constraints.peak_sigma", t.get("peak_sigma", 3.0), 0.0, low_open=True),
+        _num(src, "constraints.safety_margin", t.get("safety_margin", 0.05), 0.0, 0.5),
+        limits,
+        _num(src, "constraints.penalty", t.get("penalty", 20.0), 0.0, low_open=True),
+        _num(src, "constraints.penalty_growth", t.get("penalty_growth", 1.0), 1.0),
+        _num(src, "constraints.penalty_max", t.get("penalty_max", 1e4), 0.0, low_open=True),
+    )
+
+
+def _flywheel(src, t) -> Flywheel:
+    _keys(src, t, "relations.flywheel",
+          {"shape_factor", "radius_m", "min_inertia_kgm2", "mass_limit_kg", "on_unsprung_mass"})
+    on = t.get("on_unsprung_mass", True)
+    if not isinstance(on, bool):
+        raise _fail(src, "relations.flywheel.on_unsprung_mass", on, "true or false")
+    return Flywheel(
+        _num(src, "relations.flywheel.shape_factor", t.get("shape_factor", 0.5), 0.0, 1.0, low_open=True),
+        _num(src, "relations.flywheel.radius_m", t.get("radius_m", 0.04), 0.0, low_open=True),
+        _num(src, "relations.flywheel.min_inertia_kgm2", t.get("min_inertia_kgm2", 1e-5), 0.0),
+        _num(src, "relations.flywheel.mass_limit_kg", t.get("mass_limit_kg", 2.5), 0.0, low_open=True),
+        on,
+    )
+
+
+def _preload(src, t) -> Preload:
+    w = "relations.preload"
+    _keys(src, t, w, {"free_play_m", "play_decay_N", "base_friction_Nm", "screw_diameter_m",
+                      "torque_coefficient"})
+    return Preload(
+        _num(src, w + ".free_play_m", t.get("free_play_m", 2e-5), 0.0, low_open=True),
+        _num(src, w + ".play_decay_N", t.get("play_decay_N", 150.0), 0.0, low_open=True),
+        _num(src, w + ".base_friction_Nm", t.get("base_friction_Nm", 0.05), 0.0),
+        _num(src, w + ".screw_diameter_m", t.get("screw_diameter_m", 0.016), 0.0, low_open=True),
+        _num(src, w + ".torque_coefficient", t.get("torque_coefficient", 0.05), 0.0),
+    )
+
+
+def _optimiser(src, t) -> OptimiserSpec:
+    w = "optimiser"
+    _keys(src, t, w, {"method", "learning_rate", "final_learning_rate", "iterations", "checkpoint_every",
+                      "max_refusals"})
+    method = t.get("method", "adam")
+    if method not in ("adam", "adabelief", "sgd"):
+        raise _fail(src, w + ".method", method, "'adam', 'adabelief' or 'sgd'")
+    lr = _num(src, w + ".learning_rate", t.get("learning_rate", 0.05), 0.0, 1.0, low_open=True)
+    return OptimiserSpec(
+        method,
+        lr,
+        _num(src, w + ".final_learning_rate", t.get("final_learning_rate", lr), 0.0, lr, low_open=True),
+        _num(src, w + ".iterations", t.get("iterations", 30), 1, integer=True),
+        _num(src, w + ".checkpoint_every", t.get("checkpoint_every", 2), 1, integer=True),
+        _num(src, w + ".max_refusals", t.get("max_refusals", 5), 0, integer=True),
+    )
+
+
+def _pareto(src, t, opt: OptimiserSpec) -> ParetoSpec:
+    w = "pareto"
+    _keys(src, t, w, {"weights", "axes", "iterations"})
+    weights = t.get("weights", [[1.0, 0.0, 0.0], [0.75, 0.25, 0.0], [0.5, 0.5, 0.0], [0.25, 0.75, 0.0],
+                                [0.0, 1.0, 0.0]])
+    n = len(OBJECTIVE_TERMS)
+    ok = isinstance(weights, list) and len(weights) >= 2 and all(
+        isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) and x >= 0 for x in v)
+        and sum(v) > 0 for v in weights
+    )
+    if not ok:
+        raise _fail(src, w + ".weights", weights,
+                    f"a list of >= 2 weight vectors of {n} non-negative numbers ({', '.join(OBJECTIVE_TERMS)})")
+    axes = t.get("axes", ["body_acc", "tire_load"])
+    if not (isinstance(axes, list) and len(axes) == 2 and all(a in OBJECTIVE_TERMS for a in axes)):
+        raise _fail(src, w + ".axes", axes, "two of " + ", ".join(OBJECTIVE_TERMS))
+    its = _num(src, w + ".iterations", t.get("iterations", opt.iterations), 1, integer=True)
+    return ParetoSpec(tuple(tuple(float(x) for x in v) for v in weights), (axes[0], axes[1]), its)
