@@ -331,8 +331,6 @@ def integrate_hybrid(
     max_step: float = np.inf,
     max_events: int = 10_000_000,
     t0: float = 0.0,
-    breakpoints: Sequence[float] | None = None,
-    first_step: float | None = None,
 ) -> HybridResult:
     """Integrate `system` from (t0, w0) to t_end, restarting at every mode change.
 
@@ -352,8 +350,6 @@ def integrate_hybrid(
     n_seg = n_fev = n_jev = n_lu = n_fallback = 0
     switch_counts = [0] * len(system.kinds)
     stuck_at_same_t = 0
-    bp = None if breakpoints is None else np.sort(np.asarray(breakpoints, dtype=np.float64))
-    h_next = first_step
     while t < t_end:
         if n_seg > max_events:
             raise RuntimeError(f"more than {max_events} mode changes before t = {t:g}")
@@ -363,25 +359,19 @@ def integrate_hybrid(
         def fun(tt, ww, m=m):
             return system._cached(tt, ww, m)[0]
 
-        t_stop = t_end
-        if bp is not None:
-            ib = int(np.searchsorted(bp, t * (1.0 + 1e-14) + 1e-300, side="right"))
-            if ib < bp.size:
-                t_stop = min(t_end, float(bp[ib]))
-        jb = int(np.searchsorted(t_save, t_stop, side="right"))
-        sel = t_save[idx:jb]
-        t_eval = sel if (sel.size and sel[-1] == t_stop) else np.append(sel, t_stop)
-        kw = dict(t_eval=t_eval, events=funcs or None, rtol=rtol, atol=atol, max_step=max_step,
-                  first_step=None if h_next is None else min(h_next, t_stop - t))
+        sel = t_save[idx:]
+        # the end time is always evaluated so a segment can be continued from its last state
+        t_eval = sel if (sel.size and sel[-1] == t_end) else np.append(sel, t_end)
+        kw = dict(t_eval=t_eval, events=funcs or None, rtol=rtol, atol=atol, max_step=max_step)
         try:
-            sol = solve_ivp(fun, (t, t_stop), w, method=method, **kw)
+            sol = solve_ivp(fun, (t, t_end), w, method=method, **kw)
         except ValueError:
             # an event bracket whose interpolated end values disagree in sign with the step
             # values (LSODA's interpolant is not exact at the step ends): redo with Radau
             if method == "Radau":
                 raise
             n_fallback += 1
-            sol = solve_ivp(fun, (t, t_stop), w, method="Radau", **kw)
+            sol = solve_ivp(fun, (t, t_end), w, method="Radau", **kw)
         n_seg += 1
         n_fev += sol.nfev
         n_jev += sol.njev
@@ -394,11 +384,7 @@ def integrate_hybrid(
             out_modes[idx : idx + k] = [mode] * k
             idx += k
         if sol.status == 0:
-            if t_stop >= t_end:
-                break
-            w = np.asarray(sol.y)[:, -1].copy()
-            t = t_stop
-            continue
+            break
         # the terminal event that fired (the earliest one)
         fired = [(te[0], j) for j, te in enumerate(sol.t_events) if te.size]
         t_ev, j = min(fired)
@@ -436,14 +422,16 @@ class Suspension(HybridSystem):
     """The SF or PF quarter car of MODEL.md §1-2 with exact non-smooth elements.
 
     Switch order: contact (DZ), screw friction (FR), motor clip (DZ), speed derating (DZ),
-    then per planet class j: mesh_j (DZ), pin_j (FR).
+    then per planet class j: mesh_j (DZ), pin_j (FR). With ``audit=True`` two quadrature
+    states, the input energy and the dissipated energy, are appended (they do not feed back).
     """
 
-    def __init__(self, model: str, p, road: RoadNP):
+    def __init__(self, model: str, p, road: RoadNP, audit: bool = False):
         if model not in ("sf", "pf"):
             raise ValueError(f"the exact reference covers models 'sf' and 'pf', not {model!r}")
         self.model = model
         self.road = road
+        self.audit = bool(audit)
         v, tid, sc, mo, ge = p.vehicle, p.tid, p.screw, p.motor, p.gear
         self.m_s, self.m_u = _f(v.sprung_mass_kg), _f(v.unsprung_mass_kg)
         self.K, self.Kt = _f(v.spring_N_m), _f(v.tire_stiffness_N_m)
@@ -461,10 +449,13 @@ class Suspension(HybridSystem):
         names = ["contact", "screw", "clip", "speed"]
         kinds: list = [DZ if self.a_c > 0 else None, FR if self.Tc > 0 else None,
                        DZ if self.limits else None, DZ if self.limits else None]
-        frozen = {0: 1} if self.a_c == 0 else {}  # D(u; 0) = u on branch +1
+        # frozen switches: D(u; 0) = u is branch +1; without Coulomb friction the slip law
+        # (with T_c = 0) holds everywhere
+        frozen = {0: 1} if self.a_c == 0 else {}
         if self.Tc == 0:
-            frozen[1] = 1  # no Coulomb term: the slip branch with T_c = 0 is the whole law
-        self.classes: list[tuple[float, int]] = []
+            frozen[1] = 1
+        scales: list = [max(self.a_c, 1.0), (1.0, max(self.G * self.Tc, 1.0)), self.T_peak, self.w_r]
+        self.classes: list[tuple[float, int]] = []  # (backlash, number of planets)
         if model == "sf":
             self.b1 = _f(tid.inertance_kg)
         else:
@@ -479,29 +470,27 @@ class Suspension(HybridSystem):
             self.cr = _f(geom.mesh_damping_Ns_m(p))
             self.Tfpm, self.Tfpv = _f(ge.static_friction_Nm), _f(ge.viscous_friction_Nms)
             gaps = [float(g) for g in np.asarray(geom.backlash_m(p))]
-            for g in sorted(set(gaps)):
-                self.classes.append((g, gaps.count(g)))
+            self.classes = [(g, gaps.count(g)) for g in sorted(set(gaps))]
             for j, (g, _) in enumerate(self.classes):
                 names += [f"mesh{j}", f"pin{j}"]
-                base = 4 + 2 * j
                 kinds += [DZ if g > 0 else None, FR if self.Tfpm > 0 else None]
                 if g == 0:
-                    frozen[base] = 1
+                    frozen[4 + 2 * j] = 1
                 if self.Tfpm == 0:
-                    frozen[base + 1] = 1
+                    frozen[5 + 2 * j] = 1
+                scales += [max(self.kr * g, 1.0), (1.0, max(self.Tfpm, 1e-6))]
         self.names = tuple(names)
         self.kinds = tuple(kinds)
-        scales: list = [max(self.a_c, 1.0), (1.0, max(self.G * self.Tc, 1.0)), self.T_peak, self.w_r]
-        for g, _ in self.classes:
-            scales += [max(self.kr * g, 1.0), (1.0, max(self.Tfpm, 1e-6))]
         self.switch_scales = tuple(scales)
         self.frozen_mode = frozen
         self.M = len(self.classes)
-        self.n_state = 8 + 2 * self.M
+        self.n_state = 8 + 2 * self.M + (2 if self.audit else 0)
 
-    # state <-> JAX-model state
     def to_model_state(self, w: np.ndarray) -> np.ndarray:
-        """The state of `atid_jax.suspension` (x_b, v_b, y, y', p_i, p_i' per planet)."""
+        """The state of `atid_jax.suspension` ([x_b, v_b, y, y'] and one entry per planet).
+
+        The map is linear, so it also maps a state derivative to the model's derivative.
+        """
         w = np.asarray(w, dtype=np.float64)
         x_s, v_s, x_u, v_u, z, zd, d, dd = w[:8]
         y, yd = z - d, zd - dd
@@ -523,10 +512,12 @@ class Suspension(HybridSystem):
             sd = self.R * self.G * (w[5] - w[7])
             for j in range(self.M):
                 if self.kinds[5 + 2 * j] == FR and mode[5 + 2 * j] == 0:
-                    w[8 + self.M + j] = sd * (1.0 + 1.0 / self.rho)  # w_rel = 0
+                    w[8 + self.M + j] = sd * (1.0 + 1.0 / self.rho)  # w_rel,j = 0
         return w
 
     def evaluate(self, t, w, mode, outputs: bool = False):
+        """(dw, switch values) in `mode`; with outputs=True also the `CHANNELS` values and
+        the stored energy."""
         x_s, v_s, x_u, v_u, z, zd, d, dd = w[:8].tolist()
         q, qd = self.road(t)
         tire = self.Kt * (x_u - q)
@@ -539,7 +530,7 @@ class Suspension(HybridSystem):
         omega = G * yd
         u_c = self.ks * d + self.cs * dd
         f_d = _dz(mode[0], u_c, self.a_c)
-        cmd = -self.r * a_s / G
+        cmd = -self.r * a_s / G  # commanded torque
         vals: list = [(u_c, self.a_c), None, None, None]
         if self.limits:
             wmax = self.w_r if mode[3] == 0 else (omega if mode[3] > 0 else -omega)
@@ -555,11 +546,12 @@ class Suspension(HybridSystem):
         a_u = (spring + f_d - f_node - tire) / self.m_u
         zdd = a_b - a_u
 
+        # rotating assembly: A = axial force on y except the screw friction and the
+        # constraint torques of stuck planets
         A = f_d + drive
         S_F = 0.0  # sum of n_j F_j over stuck planets
         S_n = 0  # number of stuck planets
-        screw_slip = mode[1] != 0
-        planet = []
+        planets = []
         if self.M:
             R, rho, RG = self.R, self.rho, self.R * G
             sd = RG * yd
@@ -569,18 +561,17 @@ class Suspension(HybridSystem):
                 a = self.kr * g
                 F = _dz(mode[4 + 2 * j], u, a)
                 A -= RG * n * F
-                pdj = sd - ed
-                wrel = -(rho * pdj + sd) / R
-                slip = mode[5 + 2 * j] != 0
-                if slip:
-                    T = self.Tfpm * mode[5 + 2 * j] + self.Tfpv * wrel
+                wrel = -(rho * (sd - ed) + sd) / R
+                pin = mode[5 + 2 * j]
+                if pin != 0:
+                    T = self.Tfpm * pin + self.Tfpv * wrel
                     A += G * n * T
                 else:
-                    T = None
+                    T = 0.0  # set below
                     S_F += n * F
                     S_n += n
-                planet.append([u, a, F, wrel, slip, T, e, ed, n])
-        if screw_slip:
+                planets.append([u, a, F, wrel, pin, T, e, ed, n])
+        if mode[1] != 0:  # screw slipping
             t_f = self.Tc * mode[1] + self.Tv * omega
             if S_n:
                 ydd = (A - G * t_f - (G * self.R / self.rho) * S_F) / (
@@ -589,52 +580,63 @@ class Suspension(HybridSystem):
             else:
                 ydd = (A - G * t_f) / self.b1
             vals[1] = (omega,)
-        else:
+        else:  # screw stuck: X = G T_f is the friction it needs
             ydd = 0.0
             X = A - (G * self.R / self.rho) * S_F if S_n else A
             t_f = X / G
             vals[1] = (X, G * self.Tc)
         dw = [v_s, a_s, v_u, a_u, zd, zdd, dd, zdd - ydd]
         if self.M:
-            pdds, edds = [], []
             RG = self.R * G
-            for pl in planet:
-                u, a, F, wrel, slip, T, e, ed, n = pl
-                if slip:
+            edd = []
+            for pl in planets:
+                u, a, F, wrel, pin, T, e, ed, n = pl
+                if pin != 0:
                     pdd = (F + self.rho * T / self.R) / self.m_pe
                     vals += [(u, a), (wrel,)]
                 else:
                     pdd = -RG * ydd / self.rho
-                    T = (self.R / self.rho) * (self.m_pe * pdd - F)
-                    pl[5] = T
+                    pl[5] = T = (self.R / self.rho) * (self.m_pe * pdd - F)
                     vals += [(u, a), (T, self.Tfpm)]
-                pdds.append(pdd)
-                edds.append(RG * ydd - pdd)
-            dw += [pl[7] for pl in planet] + edds
+                edd.append(RG * ydd - pdd)
+            dw += [pl[7] for pl in planets] + edd
+        if self.audit or outputs:
+            motor_power = f_a * (zd if self.parallel else yd)
+            p_in = -tire * qd + motor_power
+            diss = self.c * (v_s - v_b) ** 2
+            diss += (f_d - _dz_exact(self.ks * d, self.a_c)) * dd + t_f * omega
+            for _u, a, F, wrel, _pin, T, e, ed, n in planets:
+                diss += n * ((F - _dz_exact(self.kr * e, a)) * ed + T * wrel)
+            if self.audit:
+                dw += [p_in, diss]
         dw = np.array(dw)
         if not outputs:
             return dw, vals
-        # physical quantities, as atid_jax.suspension.Quantities
-        motor_power = f_a * (zd if self.parallel else yd)
-        diss = self.c * (v_s - v_b) ** 2
-        diss += (f_d - _dz_exact(self.ks * d, self.a_c)) * dd + t_f * omega
-        for _u, a, F, wrel, _slip, T, e, ed, n in planet:
-            diss += n * ((F - _dz_exact(self.kr * e, a)) * ed + T * wrel)
-        q_out = (a_s, tire, x_s - x_u, f_a, zd, f_a * zd, t_e, omega, qd,
-                 -tire * qd + motor_power, diss)
-        return dw, vals, q_out
-
-    def outputs(self, t, w, mode) -> tuple:
-        return self.evaluate(t, w, mode, outputs=True)[2]
+        q_out = (a_s, tire, x_s - x_u, f_a, zd, f_a * zd, t_e, omega, qd, p_in, diss)
+        # stored energy (J), with the exact clearance / backlash potentials
+        ks, kr = self.ks, getattr(self, "kr", 0.0)
+        energy = 0.5 * (self.m_s * v_s**2 + self.m_u * v_u**2 + self.m_n * v_b**2 + self.b1 * yd**2)
+        energy += 0.5 * (self.K * (x_s - x_u) ** 2 + self.Kt * (x_u - q) ** 2 + self.k * (x_s - x_b) ** 2)
+        energy += max(abs(ks * d) - self.a_c, 0.0) ** 2 / (2.0 * ks)
+        if self.M:
+            sd = self.R * G * yd
+            for _u, a, _F, _wrel, _pin, _T, e, ed, n in planets:
+                energy += n * (0.5 * self.m_pe * (sd - ed) ** 2 + max(abs(kr * e) - a, 0.0) ** 2 / (2.0 * kr))
+        return dw, vals, q_out, energy
 
     def state_scales(self) -> np.ndarray:
-        """Typical magnitudes of the state components (for the absolute tolerances)."""
-        s = [1e-2, 1e-1, 1e-2, 1e-1, 1e-2, 1e-1, 1e-6, 1e-3]
-        return np.array(s + [1e-6] * self.M + [1e-2] * self.M)
+        """Typical magnitudes of the state components (they set the absolute tolerances)."""
+        s = [1e-2, 1e-1, 1e-2, 1e-1, 1e-2, 1e-1, 1e-6, 1e-3] + [1e-6] * self.M + [1e-2] * self.M
+        return np.array(s + ([1.0, 1.0] if self.audit else []))
 
 
 class ReferenceRun(NamedTuple):
-    """Channels at the save times (each shape (n_times,)), the times, and statistics."""
+    """Channels at the save times (each shape (n_times,)), the times, and statistics.
+
+    `channels` has every name of `CHANNELS` (as `atid_jax.simulate.Run.channels`, so
+    `atid_jax.metrics.per_seed_metrics` applies) plus ``stored_energy_J`` and, with
+    ``audit=True``, ``input_energy_J`` and ``dissipated_energy_J`` (integrated from t = 0).
+    """
 
     channels: dict[str, np.ndarray]
     t: np.ndarray
@@ -649,20 +651,20 @@ def simulate_exact(
     *,
     duration_s: float | None = None,
     method: str = "Radau",
-    rtol: float = 1e-9,
+    rtol: float = 1e-7,
     atol_scale: float | None = None,
     max_step: float | None = None,
-    road_breakpoints: bool = True,
-    first_step: float | None = None,
+    audit: bool = False,
 ) -> ReferenceRun:
-    """Exact non-smooth solution of `model` ("sf" | "pf") for one road.
+    """Exact non-smooth solution of `model` ("sf" | "pf") for one road; see the module doc.
 
     road: an `atid_jax.road.RoadSignal`, or the array of its samples (spacing
     ``p.road.sample_interval_s``). t_save: output times (default
-    `atid_jax.simulate.save_times(p.solver)`, i.e. after the transient). duration_s defaults
-    to ``p.solver.duration_s``. The absolute tolerance of each state component is
-    ``atol_scale`` (default ``rtol``) times its typical magnitude (`Suspension.state_scales`).
-    max_step defaults to the road sample interval. The smoothing widths of `p` are ignored.
+    `atid_jax.simulate.save_times(p.solver)`, the samples the JAX engine saves). duration_s:
+    default ``p.solver.duration_s``. method: a stiff `solve_ivp` method ("Radau", "BDF",
+    "LSODA"). The absolute tolerance of each state component is ``atol_scale`` (default
+    `rtol`) times its typical magnitude (`Suspension.state_scales`). max_step: default the road
+    sample interval. The smoothing widths of `p` are not used.
     """
     if hasattr(road, "samples_m"):
         rnp = RoadNP.from_signal(road)
@@ -673,22 +675,29 @@ def simulate_exact(
 
         t_save = save_times(p.solver)
     t_end = float(duration_s if duration_s is not None else p.solver.duration_s)
-    sys_ = Suspension(model, p, rnp)
-    atol = (rtol if atol_scale is None else atol_scale) * sys_.state_scales()
+    system = Suspension(model, p, rnp, audit=audit)
+    atol = (rtol if atol_scale is None else atol_scale) * system.state_scales()
     res = integrate_hybrid(
-        sys_, np.zeros(sys_.n_state), t_end, t_save, method=method, rtol=rtol, atol=atol,
+        system, np.zeros(system.n_state), t_end, t_save, method=method, rtol=rtol, atol=atol,
         max_step=rnp.dt if max_step is None else max_step,
-        breakpoints=np.arange(1, rnp.n) * rnp.dt if road_breakpoints else None,
-        first_step=first_step,
     )
-    outs = np.array([sys_.outputs(t, w, m) for t, w, m in zip(res.t, res.w, res.modes, strict=True)])
+    outs, energy = [], []
+    for t, w, m in zip(res.t, res.w, res.modes, strict=True):
+        _, _, q_out, e = system.evaluate(t, w, m, outputs=True)
+        outs.append(q_out)
+        energy.append(e)
+    outs = np.array(outs)
     channels = {name: outs[:, i] for i, name in enumerate(CHANNELS)}
+    channels["stored_energy_J"] = np.array(energy)
+    if audit:
+        channels["input_energy_J"] = res.w[:, -2]
+        channels["dissipated_energy_J"] = res.w[:, -1]
     stats = dict(res.stats, model=model, method=method, rtol=rtol)
     return ReferenceRun(channels, res.t, stats)
 
 
 def simulate_exact_seed(model: str, p, seed: int, **kwargs) -> ReferenceRun:
-    """`simulate_exact` on the road of integer `seed`, the same road as `atid_jax.simulate`."""
+    """`simulate_exact` on the road of integer `seed`: the road `atid_jax.simulate` uses."""
     import jax
 
     from .road import generate
@@ -730,3 +739,59 @@ class CoulombOscillator(HybridSystem):
         if mode[0] == 0:
             w[1] = 0.0
         return w
+
+
+# --------------------------------------------------------------------------------------------
+# comparison helpers: the smoothed JAX model with scaled widths, relative errors
+# --------------------------------------------------------------------------------------------
+
+WIDTH_FIELDS = (
+    "screw_speed_width_rad_s",
+    "planet_speed_width_rad_s",
+    "contact_force_width_N",
+    "mesh_force_width_N",
+    "torque_limit_width_Nm",
+)
+
+
+def widths_of(p) -> np.ndarray:
+    """The smoothing widths of `p`, in `WIDTH_FIELDS` order."""
+    return np.array([_f(getattr(p.smoothing, n)) for n in WIDTH_FIELDS])
+
+
+def make_smoothed_solver(model: str, p):
+    """A compiled batch solve of the smoothed JAX model on the roads of given seeds.
+
+    Returns ``solve_batch(widths, r_kg, seeds) -> atid_jax.simulate.Run`` where `widths` is
+    (B, 5) in `WIDTH_FIELDS` order, `r_kg` (B,) and `seeds` (B,) integers: member b is
+    `atid_jax.simulate.solve` with those widths and that control gain on the road of seed b
+    (the road `atid_jax.simulate.monte_carlo` uses). One compilation serves every call with the
+    same batch size; the widths and gains are traced, the rest of `p` is fixed.
+    """
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+
+    from .road import generate
+    from .simulate import solve
+
+    def one(wid, r, seed):
+        q = eqx.tree_at(lambda pp: [getattr(pp.smoothing, n) for n in WIDTH_FIELDS], p,
+                        [wid[i] for i in range(len(WIDTH_FIELDS))])
+        q = eqx.tree_at(lambda pp: pp.control.r_kg, q, r)
+        road = generate(jax.random.key(seed), p.road, p.solver.duration_s)
+        return solve(model, q, road)
+
+    batch = jax.jit(jax.vmap(one))
+
+    def solve_batch(widths, r_kg, seeds):
+        return batch(jnp.asarray(widths, dtype=jnp.float64), jnp.asarray(r_kg, dtype=jnp.float64),
+                     jnp.asarray(seeds, dtype=jnp.uint32))
+
+    return solve_batch
+
+
+def relative_error(value, reference) -> float:
+    """|value - reference| / |reference| (nan when the reference is 0)."""
+    value, reference = float(value), float(reference)
+    return abs(value - reference) / abs(reference) if reference != 0.0 else float("nan")

@@ -63,6 +63,15 @@ def median_time(fn: Callable[[], Any], repeats: int = 3, warmup: int = 0) -> dic
     }
 
 
+def compile_monte_carlo(model: str, p, seeds) -> tuple[float, Callable[[], Any]]:
+    """(compile seconds, zero-argument call) for `atid_jax.simulate.monte_carlo`, compiled
+    ahead of time exactly as `run_monte_carlo` does (model and exact are static)."""
+    from atid_jax import simulate
+
+    dt, compiled = timed(lambda: simulate.monte_carlo.lower(model, p, seeds, False).compile())
+    return dt, lambda: compiled(p, seeds)
+
+
 def _versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
     for pkg in ("jax", "jaxlib", "diffrax", "equinox", "optimistix", "lineax", "numpy", "scipy"):

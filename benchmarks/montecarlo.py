@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from _util import HERE, fmt_table, median_time, timed, write_json  # noqa: E402
+from _util import HERE, compile_monte_carlo, fmt_table, median_time, timed, write_json  # noqa: E402
 from scipy_model import NumpyModel, numpy_roads, solve_scipy  # noqa: E402
 
 import atid_jax  # noqa: E402,F401  (float64 on)
@@ -54,8 +54,7 @@ def load(args, model_overrides=()):
 def bench_jax(args, model):
     p = load(args, [f"solver.duration_s={args.duration!r}"])
     seeds = jnp.arange(args.seeds, dtype=jnp.uint32)
-    compile_s, compiled = timed(lambda: simulate.monte_carlo.lower(model, p, seeds, False).compile())
-    call = lambda: compiled(model, p, seeds, False)  # noqa: E731
+    compile_s, call = compile_monte_carlo(model, p, seeds)
     first_s, run = timed(call)
     t = median_time(call, repeats=args.repeats)
     run = t.pop("result")

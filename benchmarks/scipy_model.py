@@ -26,6 +26,7 @@ from scipy.integrate import solve_ivp
 
 from atid_jax.params import Params
 from atid_jax.simulate import CHANNELS, save_times
+from atid_jax.suspension import initial_state
 
 __all__ = ["NumpyRoad", "NumpyModel", "ScipyRun", "numpy_roads", "solve_scipy"]
 
@@ -68,15 +69,15 @@ class NumpyRoad:
 
     def _locate(self, t):
         n, q = self.n, self.q
-        x = np.clip(np.asarray(t, dtype=np.float64) / self.dt, 0.0, n - 1.000001)
-        k = np.floor(x).astype(np.int64)
+        x = np.clip(np.asarray(t, dtype=np.float64) / self.dt, 0.0, n - 1.0)
+        k = np.minimum(np.floor(x), n - 2).astype(np.int64)
         s = x - k
         return q[np.maximum(k - 1, 0)], q[k], q[k + 1], q[np.minimum(k + 2, n - 1)], s
 
     def _locate_scalar(self, t: float):
         n, q = self.n, self.q
-        x = min(max(t / self.dt, 0.0), n - 1.000001)
-        k = math.floor(x)
+        x = min(max(t / self.dt, 0.0), n - 1.0)
+        k = min(math.floor(x), n - 2)
         return q[max(k - 1, 0)], q[k], q[k + 1], q[min(k + 2, n - 1)], x - k
 
     def both(self, t):
@@ -263,7 +264,7 @@ class ScipyRun(NamedTuple):
 
 def solve_scipy(model: str, p: Params, road: NumpyRoad, method: str = "RK45",
                 rtol: float | None = None, atol: float | None = None) -> ScipyRun:
-    """Integrate one seed from rest over [0, solver.duration_s] with `solve_ivp`.
+    """Integrate one seed from `suspension.initial_state` over [0, solver.duration_s] with `solve_ivp`.
 
     rtol / atol default to the config's (`p.solver`); the channels are evaluated at
     `save_times(p.solver)` from solve_ivp's dense output (t_eval).
@@ -271,7 +272,8 @@ def solve_scipy(model: str, p: Params, road: NumpyRoad, method: str = "RK45",
     s = p.solver
     nm = NumpyModel(model, p)
     ts = save_times(s)
-    y0 = np.zeros(nm.n_state)
+    # the engine's initial state: at rest, lifted by the road elevation at t = 0
+    y0 = np.asarray(initial_state(model, p, float(road.elevation(0.0))), dtype=np.float64)
     fun = lambda t, y: nm.rhs(t, y, road)  # noqa: E731
     c0, t0 = time.process_time(), time.perf_counter()
     sol = solve_ivp(fun, (0.0, s.duration_s), y0, method=method, t_eval=ts,

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import sys
 from pathlib import Path
@@ -35,7 +36,7 @@ import diffrax as dfx  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from _util import HERE, fmt_table, median_time, timed, write_json  # noqa: E402
+from _util import HERE, compile_monte_carlo, fmt_table, median_time, timed, write_json  # noqa: E402
 
 import atid_jax  # noqa: E402,F401  (float64 on)
 from atid_jax import simulate  # noqa: E402
@@ -85,16 +86,15 @@ def patched_controller(atol_vector=None, pcoeff=0.0, icoeff=1.0):
 def compile_call(model, p, seeds, patch=None):
     """(compile seconds, zero-argument call returning a simulate.Run)."""
     if patch is None:
-        dt, compiled = timed(lambda: simulate.monte_carlo.lower(model, p, seeds, False).compile())
-        return dt, lambda: compiled(model, p, seeds, False)
+        return compile_monte_carlo(model, p, seeds)
 
-    def body(sd):
+    def body(p, sd):  # the body of simulate.monte_carlo, parameters traced as there
         roads = simulate.roads_for_seeds(p, sd)
         return jax.vmap(lambda r: simulate.solve(model, p, r))(roads)
 
     with patch:
-        dt, compiled = timed(lambda: jax.jit(body).lower(seeds).compile())
-    return dt, lambda: compiled(seeds)
+        dt, compiled = timed(lambda: jax.jit(body).lower(p, seeds).compile())
+    return dt, lambda: compiled(p, seeds)
 
 
 def state_scales(model, p, seeds) -> np.ndarray:
@@ -115,12 +115,22 @@ def state_scales(model, p, seeds) -> np.ndarray:
     return np.sqrt(np.mean(np.asarray(ys) ** 2, axis=(0, 1)))
 
 
-def measure(model, p, seeds, repeats, patch=None):
+def measure(model, p, seeds, repeats, patch=None, slow_s=math.inf):
+    """Compile, one warm call, then the median of `repeats` calls (only the warm call when it
+    took more than `slow_s` CPU seconds: the slow implicit cases would otherwise dominate)."""
     compile_s, call = compile_call(model, p, seeds, patch)
-    t = median_time(call, repeats=repeats, warmup=1)
+    warm = median_time(call, repeats=1)
+    if warm["cpu_median_s"] > slow_s:
+        t = warm
+        t["note"] = f"warm call only (> {slow_s:g} CPU s)"
+    else:
+        t = median_time(call, repeats=repeats)
     run = t.pop("result")
     row = {"compile_s": compile_s, "wall_median_s": t["median_s"], "wall_times_s": t["times_s"],
-           "cpu_median_s": t["cpu_median_s"], "load_avg_1min": os.getloadavg()[0]}
+           "cpu_median_s": t["cpu_median_s"], "cpu_times_s": t["cpu_times_s"],
+           "warm_wall_s": warm["median_s"], "load_avg_1min": os.getloadavg()[0]}
+    if "note" in t:
+        row["note"] = t["note"]
     try:
         simulate.check(run, model, p)
         row["ok"] = True
@@ -174,6 +184,8 @@ def main(argv=None) -> int:
     ap.add_argument("--transient", type=float, default=1.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--max-steps", type=int, default=4_000_000)
+    ap.add_argument("--slow-s", type=float, default=20.0,
+                    help="time only the warm call of a case whose warm call took more CPU seconds")
     ap.add_argument("--no-variants", action="store_true", help="skip the per-component atol / PI rows")
     ap.add_argument("--quick", action="store_true", help="1 seed x 2 s, 1 repeat")
     ap.add_argument("--out", default=str(HERE / "solvers.json"))
@@ -211,14 +223,15 @@ def main(argv=None) -> int:
                 patch = patched_controller(pcoeff=0.4, icoeff=0.3)
             print(f"[{model}] {case['method']} rtol={case['rtol']:g} atol={case['atol']:g} "
                   f"{case['variant']} ...", flush=True)
-            row, met, acc = measure(model, p, seeds, args.repeats, patch)
+            row, met, acc = measure(model, p, seeds, args.repeats, patch, args.slow_s)
             row.update(case)
             row["model"] = model
             row.update(errors(met, acc, ref_metrics, ref_acc))
             rows.append(row)
             print(f"    steps/seed {row['steps_per_seed']:.0f}  wall {row['wall_median_s']:.2f} s  "
-                  f"compile {row['compile_s']:.1f} s  err_rms_max {row['err_rms_max']:.2e}", flush=True)
-        write_json(args.out, results)
+                  f"CPU {row['cpu_median_s']:.2f} s  compile {row['compile_s']:.1f} s  "
+                  f"err_rms_max {row['err_rms_max']:.2e}", flush=True)
+            write_json(args.out, results)
 
     cols = [
         ("model", "model", ""), ("method", "method", ""), ("variant", "variant", ""),

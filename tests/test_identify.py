@@ -39,7 +39,9 @@ def clean(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def two(tmp_path_factory):
-    return _run(tmp_path_factory, "two", actuator="sf", effects={"quadratic_damping": None, "position_periodic": None})
+    return _run(
+        tmp_path_factory, "two", actuator="sf", effects={"quadratic_damping": None, "position_periodic": None}
+    )
 
 
 def test_undeclared_effect_is_named_first_and_error_halves(stribeck):
@@ -82,8 +84,15 @@ def test_cli_report(tmp_path, stribeck, capsys):
     out = tmp_path / "out"
     assert main(["identify", str(folder), "--out", str(out), "--quiet"]) == 0
     rep = json.loads((out / "report.json").read_text())
-    for key in ("declared_model", "fitted_parameters", "axial_equivalents", "nrmse_before", "nrmse_after",
-                "added_effects", "figures"):
+    for key in (
+        "declared_model",
+        "fitted_parameters",
+        "axial_equivalents",
+        "nrmse_before",
+        "nrmse_after",
+        "added_effects",
+        "figures",
+    ):
         assert key in rep
     ax = rep["axial_equivalents"]
     for key in ("inertance_kg", "coulomb_friction_N", "viscous_friction_Ns_m"):
@@ -109,15 +118,22 @@ def test_library_canonical_names():
 @pytest.mark.slow
 @pytest.mark.parametrize("effect", [e for e in ALL_EFFECTS if e != "offset"])
 def test_each_effect_found_first_drive(tmp_path_factory, effect):
-    res = _run(tmp_path_factory, effect, effects={effect: None}, seed=1,
-               duration_s=4.0 * SCALE, temperature=(effect == "temperature_drift"))
+    res = _run(
+        tmp_path_factory,
+        effect,
+        effects={effect: None},
+        seed=1,
+        duration_s=4.0 * SCALE,
+        temperature=(effect == "temperature_drift"),
+    )
     assert res.added and res.added[0]["name"] == effect
     assert res.final.nrmse_val <= 0.5 * res.declared.nrmse_val
 
 
 @pytest.mark.slow
 def test_offset_found_first_sf(tmp_path_factory):
-    res = _run(tmp_path_factory, "offset_sf", actuator="sf", effects={"offset": None}, seed=4,
-               duration_s=4.0 * SCALE)
+    res = _run(
+        tmp_path_factory, "offset_sf", actuator="sf", effects={"offset": None}, seed=4, duration_s=4.0 * SCALE
+    )
     assert res.added and res.added[0]["name"] == "offset"
     assert res.final.nrmse_val <= 0.5 * res.declared.nrmse_val

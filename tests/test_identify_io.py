@@ -13,14 +13,20 @@ from atid_jax.identify.io import MIN_ROWS, write_dataset
 
 def _cols(n=400, dt=1e-3):
     t = np.arange(n) * dt
-    return {"time_s": t, "displacement_m": 0.01 * np.sin(2 * np.pi * t), "force_N": 10 * np.cos(2 * np.pi * t)}
+    return {
+        "time_s": t,
+        "displacement_m": 0.01 * np.sin(2 * np.pi * t),
+        "force_N": 10 * np.cos(2 * np.pi * t),
+    }
 
 
 def _write(tmp_path, mutate=None, actuator="drive", params=None):
     fit, val = _cols(), _cols()
     if mutate:
         mutate(fit)
-    return write_dataset(tmp_path / "ds", actuator, [("a.csv", "fit", fit), ("b.csv", "validate", val)], params)
+    return write_dataset(
+        tmp_path / "ds", actuator, [("a.csv", "fit", fit), ("b.csv", "validate", val)], params
+    )
 
 
 def test_valid_dataset_loads(tmp_path):
@@ -39,7 +45,9 @@ def test_nan(tmp_path):
     def m(c):
         c["displacement_m"][17] = np.nan
 
-    with pytest.raises(DatasetError, match=r"a\.csv: column 'displacement_m', row 18: value nan is not a finite number"):
+    with pytest.raises(
+        DatasetError, match=r"a\.csv: column 'displacement_m', row 18: value nan is not a finite number"
+    ):
         load_dataset(_write(tmp_path, m))
 
 
@@ -71,7 +79,9 @@ def test_non_uniform_time(tmp_path):
 
 
 def test_unknown_actuator(tmp_path):
-    with pytest.raises(DatasetError, match=r"manifest\.toml: \[dataset\] actuator = 'hydraulic': unknown actuator"):
+    with pytest.raises(
+        DatasetError, match=r"manifest\.toml: \[dataset\] actuator = 'hydraulic': unknown actuator"
+    ):
         load_dataset(_write(tmp_path, actuator="hydraulic"))
 
 

@@ -17,8 +17,9 @@ def test_notebook_runs(tmp_path):
     nb = nbformat.read(NB, as_version=4)
     size = os.environ.get("ATID_NOTEBOOK_SIZE", "0.5")
     nb.cells[1].source = f"SIZE = {size}\nRUN_EMPS = {os.environ.get('ATID_NOTEBOOK_EMPS', 'True')}"
-    client = nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
-                                     resources={"metadata": {"path": str(NB.parent)}})
+    client = nbclient.NotebookClient(
+        nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(NB.parent)}}
+    )
     client.execute()
     out = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
     assert "validation NRMSE" in out

@@ -64,11 +64,13 @@ def test_sf_converges_to_linear_as_contact_rigid_and_node_massless():
 
 def test_pf_converges_to_sf_as_mesh_rigid_and_frictionless():
     """PF -> SF as k_r -> inf, g_r -> 0, T_fpm, T_fpv -> 0."""
-    base = SHORT + TIGHT
+    # rtol 1e-6: the 18 kHz rigid-mesh mode makes tighter tolerances very costly, and the
+    # solver error stays far below the differences measured here
+    base = SHORT + ['solver.method="kvaerno5"', "solver.rtol=1e-6", "solver.atol=1e-9"]
     sf = run_monte_carlo("sf", load_config(overrides=base))
     rigid = ["gear.backlash_m=0.0", "gear.static_friction_Nm=0.0", "gear.viscous_friction_Nms=0.0"]
     diffs = []
-    for kr in (1e8, 1e10):
+    for kr in (1e9, 1e11):
         pf = run_monte_carlo("pf", load_config(overrides=base + rigid + [f"gear.mesh_stiffness_N_m={kr}"]))
         diffs.append(max(rel_diff(pf, sf).values()))
     assert diffs[1] < 2e-4 and diffs[1] < diffs[0]

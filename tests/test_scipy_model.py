@@ -87,7 +87,7 @@ def test_numpy_road_equals_jax():
     p = _params()
     sig = roads_for_seeds(p, jnp.asarray([0, 1], dtype=jnp.uint32))
     roads = numpy_roads(p, [0, 1])
-    t = np.linspace(-0.01, 3.01, 777)
+    t = np.linspace(-0.01, 3.01, 777)  # past both ends of the grid too
     for i, nr in enumerate(roads):
         road = jax.tree_util.tree_map(lambda a, i=i: a[i], sig)
         np.testing.assert_allclose(nr.elevation(t), np.asarray(road.elevation(jnp.asarray(t))),

@@ -31,10 +31,17 @@ def register(subparsers) -> argparse.ArgumentParser:
             "validation error before and after. See docs/identification.md."
         ),
     )
-    p.add_argument("dataset", metavar="DATASET",
-                   help="dataset folder with manifest.toml (or the EMPS / BRFD folder of ../shared/data/real)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder for report.json and the figures")
-    p.add_argument("--config", default=None, help="identification settings TOML (default: configs/identify.toml)")
+    p.add_argument(
+        "dataset",
+        metavar="DATASET",
+        help="dataset folder with manifest.toml (or the EMPS / BRFD folder of ../shared/data/real)",
+    )
+    p.add_argument(
+        "--out", required=True, metavar="DIR", help="output folder for report.json and the figures"
+    )
+    p.add_argument(
+        "--config", default=None, help="identification settings TOML (default: configs/identify.toml)"
+    )
     p.add_argument("--no-figures", action="store_true", help="write report.json only")
     p.add_argument("--json", action="store_true", help="print the report as JSON instead of the summary")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")

@@ -154,13 +154,24 @@ def bench_spec(actuator: str, known: dict[str, float]) -> BenchSpec:
     fixed = [
         ("lead_m", lead, "known geometry"),
         ("clearance_m", vals[("screw", "clearance_m")], "not identifiable in the rigid-contact limit"),
-        ("axial_stiffness_N_m", vals[("screw", "axial_stiffness_N_m")],
-         "not identifiable in the rigid-contact limit (see series_compliance)"),
-        ("axial_damping_Ns_m", vals[("screw", "axial_damping_Ns_m")], "not identifiable in the rigid-contact limit"),
+        (
+            "axial_stiffness_N_m",
+            vals[("screw", "axial_stiffness_N_m")],
+            "not identifiable in the rigid-contact limit (see series_compliance)",
+        ),
+        (
+            "axial_damping_Ns_m",
+            vals[("screw", "axial_damping_Ns_m")],
+            "not identifiable in the rigid-contact limit",
+        ),
     ]
     extra = {}
     if actuator == "pf":
-        z1, z2, n = vals[("gear", "planet_teeth")], vals[("gear", "ring_teeth")], vals[("gear", "planet_count")]
+        z1, z2, n = (
+            vals[("gear", "planet_teeth")],
+            vals[("gear", "ring_teeth")],
+            vals[("gear", "planet_count")],
+        )
         extra = dict(
             gear_factor=n * z2 / z1,
             gear_ratio=z2 / z1,
@@ -168,8 +179,16 @@ def bench_spec(actuator: str, known: dict[str, float]) -> BenchSpec:
             gear_viscous_Nms=vals[("gear", "viscous_friction_Nms")],
         )
         fixed += [
-            ("gear.static_friction_Nm", extra["gear_coulomb_Nm"], "collinear with the screw Coulomb friction"),
-            ("gear.viscous_friction_Nms", extra["gear_viscous_Nms"], "collinear with the screw viscous friction"),
+            (
+                "gear.static_friction_Nm",
+                extra["gear_coulomb_Nm"],
+                "collinear with the screw Coulomb friction",
+            ),
+            (
+                "gear.viscous_friction_Nms",
+                extra["gear_viscous_Nms"],
+                "collinear with the screw viscous friction",
+            ),
             ("gear.backlash_m", vals[("gear", "backlash_m")], "not identifiable in the rigid-mesh limit"),
         ]
     return BenchSpec(

@@ -8,19 +8,17 @@ a = z'' (filtered measured displacement and its derivatives), s = sgn_w(v) = tan
 friction force, T the temperature (or, without a temperature column, the time since the record
 start as its proxy).
 
-=========================== ======================================================== ============
-name                        force / operation                                         parameters
-=========================== ======================================================== ============
-offset                      F_0                                                       offset_N
-asymmetric_friction         dF_c s^2 + dc_v v s    (F_c+- = F_c +- dF_c, c_v+- ...)   coulomb_asymmetry_N, viscous_asymmetry_Ns_m
-stribeck_friction           dF_s exp(-(v / v_s)^2) s                                  stribeck_force_N, stribeck_velocity_m_s
-load_dependent_friction     mu sqrt(F_in^2 + w_F^2) s                                 load_friction_coefficient
-position_periodic           A cos(2 pi z / lam) + B sin(2 pi z / lam)                 periodic_cos_N, periodic_sin_N, period_m
-quadratic_damping           c_2 v |v|                                                 quadratic_damping_Ns2_m2
-series_compliance           F <- H(s) F,  H = (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2)   compliance_frequency_Hz, compliance_damping_ratio
-motor_lag                   F <- F + tau dF/dt     (recorded force = (1 + tau s) F)   lag_time_s
-temperature_drift           alpha (T - T_ref) F_fr                                    drift_coefficient_per_unit
-=========================== ======================================================== ============
+- ``offset``: F_0  [offset_N]
+- ``asymmetric_friction``: dF_c s^2 + dc_v v s, i.e. F_c+- = F_c +- dF_c, c_v+- = c_v +- dc_v
+  [coulomb_asymmetry_N, viscous_asymmetry_Ns_m]
+- ``stribeck_friction``: dF_s exp(-(v / v_s)^2) s  [stribeck_force_N, stribeck_velocity_m_s]
+- ``load_dependent_friction``: mu sqrt(F_in^2 + w_F^2) s  [load_friction_coefficient]
+- ``position_periodic``: A cos(2 pi z / lam) + B sin(2 pi z / lam)  [periodic_cos_N, periodic_sin_N, period_m]
+- ``quadratic_damping``: c_2 v |v|  [quadratic_damping_Ns2_m2]
+- ``series_compliance``: F <- H(s) F, H = (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2)
+  [compliance_frequency_Hz, compliance_damping_ratio]
+- ``motor_lag``: F <- F + tau dF/dt (recorded force = (1 + tau s) F)  [lag_time_s]
+- ``temperature_drift``: alpha (T - T_ref) F_fr  [drift_coefficient_per_unit]
 
 `series_compliance` is a spring k and damper c between the measured terminal and the inertance
 m_eq with its friction (evaluated at the measured speed, first order in the deflection): the
@@ -112,7 +110,11 @@ def period_scan(residuals, positions, weights, lam_min: float, lam_max: float, n
         X = np.column_stack([np.cos(ph), np.sin(ph)])
         coef, *_ = np.linalg.lstsq(X, r, rcond=None)
         power[i] = np.sum((X @ coef) ** 2)
-    peaks = [i for i in range(n) if (i == 0 or power[i] >= power[i - 1]) and (i == n - 1 or power[i] >= power[i + 1])]
+    peaks = [
+        i
+        for i in range(n)
+        if (i == 0 or power[i] >= power[i - 1]) and (i == n - 1 or power[i] >= power[i + 1])
+    ]
     peaks.sort(key=lambda i: -power[i])
     return [(float(lams[i]), float(power[i])) for i in peaks]
 
@@ -168,87 +170,174 @@ def _register(e: Effect) -> None:
     EFFECTS[e.name] = e
 
 
-_register(Effect(
-    "offset", "constant force bias (gravity component, load-cell or drive zero error)", "F_0",
-    (_P("offset_N", "N", False, "constant force F_0"),), (), "additive", _offset,
-    starts=lambda st: [{"offset_N": 0.0}],
-    scales=lambda st: {"offset_N": st["force_rms_N"]},
-))
-_register(Effect(
-    "asymmetric_friction",
-    "friction different in the two directions (worn screw, preload, seal lip): F_c+- = F_c +- dF_c, c_v+- = c_v +- dc_v",
-    "dF_c s^2 + dc_v v s",
-    (_P("coulomb_asymmetry_N", "N", False, "half the difference of the Coulomb forces, + minus -"),
-     _P("viscous_asymmetry_Ns_m", "N s/m", False, "half the difference of the viscous coefficients, + minus -")),
-    ("velocity",), "additive", _asymmetric,
-    starts=lambda st: [{"coulomb_asymmetry_N": 0.0, "viscous_asymmetry_Ns_m": 0.0}],
-    scales=lambda st: {"coulomb_asymmetry_N": 0.1 * st["force_rms_N"],
-                       "viscous_asymmetry_Ns_m": 0.1 * st["force_rms_N"] / st["velocity_rms_m_s"]},
-))
-_register(Effect(
-    "stribeck_friction", "static friction peak above the Coulomb level, decaying with speed (Stribeck curve)",
-    "dF_s exp(-(v / v_s)^2) sgn(v)",
-    (_P("stribeck_force_N", "N", False, "static minus Coulomb friction F_s - F_c"),
-     _P("stribeck_velocity_m_s", "m/s", True, "Stribeck velocity v_s")),
-    ("velocity",), "additive", _stribeck,
-    starts=lambda st: [{"stribeck_force_N": 0.0, "stribeck_velocity_m_s": f * st["velocity_rms_m_s"]}
-                       for f in (0.05, 0.15, 0.4)],
-    scales=lambda st: {"stribeck_force_N": 0.1 * st["force_rms_N"], "stribeck_velocity_m_s": st["velocity_rms_m_s"]},
-))
-_register(Effect(
-    "load_dependent_friction", "friction growing with the axial load the screw transmits (ball-contact normal force)",
-    "mu |m_eq a| sgn(v)",
-    (_P("load_friction_coefficient", "1", False, "friction force per newton of transmitted load"),),
-    ("transmitted_force", "velocity"), "additive", _load_dependent,
-    starts=lambda st: [{"load_friction_coefficient": 0.0}],
-    scales=lambda st: {"load_friction_coefficient": 0.1},
-))
-_register(Effect(
-    "position_periodic", "force periodic in position (lead error, screw run-out, cogging per revolution)",
-    "A cos(2 pi z / lam) + B sin(2 pi z / lam)",
-    (_P("periodic_cos_N", "N", False, "cosine amplitude A"),
-     _P("periodic_sin_N", "N", False, "sine amplitude B"),
-     _P("period_m", "m", True, "spatial period lam (the lead for a once-per-revolution effect)")),
-    ("position", "rotation_angle"), "additive", _periodic,
-    starts=lambda st: [{"periodic_cos_N": 0.0, "periodic_sin_N": 0.0, "period_m": lam}
-                       for lam in st.get("period_starts_m", [st["position_span_m"] / 3])],
-    scales=lambda st: {"periodic_cos_N": 0.1 * st["force_rms_N"], "periodic_sin_N": 0.1 * st["force_rms_N"],
-                       "period_m": st["position_span_m"] / 3},
-))
-_register(Effect(
-    "quadratic_damping", "damping force quadratic in speed (fluid throttling, air drag)", "c_2 v |v|",
-    (_P("quadratic_damping_Ns2_m2", "N s^2/m^2", False, "quadratic damping coefficient c_2"),),
-    ("velocity",), "additive", _quadratic,
-    starts=lambda st: [{"quadratic_damping_Ns2_m2": 0.0}],
-    scales=lambda st: {"quadratic_damping_Ns2_m2": 0.1 * st["force_rms_N"] / st["velocity_rms_m_s"] ** 2},
-))
-_register(Effect(
-    "series_compliance", "elastic element (screw, nut, bearing, coupling) between the measured terminal and the inertia",
-    "F <- (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2) F,  k = m_eq w^2, c = 2 zeta w m_eq",
-    (_P("compliance_frequency_Hz", "Hz", True, "natural frequency w / 2 pi of m_eq on the series spring"),
-     _P("compliance_damping_ratio", "1", True, "damping ratio zeta of that mode")),
-    ("acceleration", "frequency"), "filter", _series,
-    starts=lambda st: [{"compliance_frequency_Hz": f * st["cutoff_Hz"], "compliance_damping_ratio": 0.2}
-                       for f in (0.25, 0.6, 1.5)],
-    scales=lambda st: {"compliance_frequency_Hz": st["cutoff_Hz"], "compliance_damping_ratio": 0.1},
-))
-_register(Effect(
-    "motor_lag", "first-order lag between the recorded force (command/current) and the force on the mechanism",
-    "F_rec = F + tau dF/dt",
-    (_P("lag_time_s", "s", False, "time constant tau"),),
-    ("acceleration", "frequency"), "filter", _lag,
-    starts=lambda st: [{"lag_time_s": 0.0}],
-    scales=lambda st: {"lag_time_s": 1.0 / (2 * math.pi * st["cutoff_Hz"])},
-))
-_register(Effect(
-    "temperature_drift", "friction changing with temperature (lubricant viscosity); time is the proxy without a temperature column",
-    "alpha (T - T_ref) F_friction",
-    (_P("drift_coefficient_per_unit", "1/K or 1/s", False,
-        "relative friction change per kelvin (per second of the record without temperature)"),),
-    ("temperature", "time"), "additive", _drift,
-    starts=lambda st: [{"drift_coefficient_per_unit": 0.0}],
-    scales=lambda st: {"drift_coefficient_per_unit": 0.1 / max(st["temperature_span"], 1e-9)},
-))
+_register(
+    Effect(
+        "offset",
+        "constant force bias (gravity component, load-cell or drive zero error)",
+        "F_0",
+        (_P("offset_N", "N", False, "constant force F_0"),),
+        (),
+        "additive",
+        _offset,
+        starts=lambda st: [{"offset_N": 0.0}],
+        scales=lambda st: {"offset_N": st["force_rms_N"]},
+    )
+)
+_register(
+    Effect(
+        "asymmetric_friction",
+        "friction different in the two directions (worn screw, preload, seal lip): F_c+- = F_c +- "
+        "dF_c, c_v+- = c_v +- dc_v",
+        "dF_c s^2 + dc_v v s",
+        (
+            _P("coulomb_asymmetry_N", "N", False, "half the difference of the Coulomb forces, + minus -"),
+            _P(
+                "viscous_asymmetry_Ns_m",
+                "N s/m",
+                False,
+                "half the difference of the viscous coefficients, + minus -",
+            ),
+        ),
+        ("velocity",),
+        "additive",
+        _asymmetric,
+        starts=lambda st: [{"coulomb_asymmetry_N": 0.0, "viscous_asymmetry_Ns_m": 0.0}],
+        scales=lambda st: {
+            "coulomb_asymmetry_N": 0.1 * st["force_rms_N"],
+            "viscous_asymmetry_Ns_m": 0.1 * st["force_rms_N"] / st["velocity_rms_m_s"],
+        },
+    )
+)
+_register(
+    Effect(
+        "stribeck_friction",
+        "static friction peak above the Coulomb level, decaying with speed (Stribeck curve)",
+        "dF_s exp(-(v / v_s)^2) sgn(v)",
+        (
+            _P("stribeck_force_N", "N", False, "static minus Coulomb friction F_s - F_c"),
+            _P("stribeck_velocity_m_s", "m/s", True, "Stribeck velocity v_s"),
+        ),
+        ("velocity",),
+        "additive",
+        _stribeck,
+        starts=lambda st: [
+            {"stribeck_force_N": 0.0, "stribeck_velocity_m_s": f * st["velocity_rms_m_s"]}
+            for f in (0.05, 0.15, 0.4)
+        ],
+        scales=lambda st: {
+            "stribeck_force_N": 0.1 * st["force_rms_N"],
+            "stribeck_velocity_m_s": st["velocity_rms_m_s"],
+        },
+    )
+)
+_register(
+    Effect(
+        "load_dependent_friction",
+        "friction growing with the axial load the screw transmits (ball-contact normal force)",
+        "mu |m_eq a| sgn(v)",
+        (_P("load_friction_coefficient", "1", False, "friction force per newton of transmitted load"),),
+        ("transmitted_force", "velocity"),
+        "additive",
+        _load_dependent,
+        starts=lambda st: [{"load_friction_coefficient": 0.0}],
+        scales=lambda st: {"load_friction_coefficient": 0.1},
+    )
+)
+_register(
+    Effect(
+        "position_periodic",
+        "force periodic in position (lead error, screw run-out, cogging per revolution)",
+        "A cos(2 pi z / lam) + B sin(2 pi z / lam)",
+        (
+            _P("periodic_cos_N", "N", False, "cosine amplitude A"),
+            _P("periodic_sin_N", "N", False, "sine amplitude B"),
+            _P("period_m", "m", True, "spatial period lam (the lead for a once-per-revolution effect)"),
+        ),
+        ("position", "rotation_angle"),
+        "additive",
+        _periodic,
+        starts=lambda st: [
+            {"periodic_cos_N": 0.0, "periodic_sin_N": 0.0, "period_m": lam}
+            for lam in st.get("period_starts_m", [st["position_span_m"] / 3])
+        ],
+        scales=lambda st: {
+            "periodic_cos_N": 0.1 * st["force_rms_N"],
+            "periodic_sin_N": 0.1 * st["force_rms_N"],
+            "period_m": st["position_span_m"] / 3,
+        },
+    )
+)
+_register(
+    Effect(
+        "quadratic_damping",
+        "damping force quadratic in speed (fluid throttling, air drag)",
+        "c_2 v |v|",
+        (_P("quadratic_damping_Ns2_m2", "N s^2/m^2", False, "quadratic damping coefficient c_2"),),
+        ("velocity",),
+        "additive",
+        _quadratic,
+        starts=lambda st: [{"quadratic_damping_Ns2_m2": 0.0}],
+        scales=lambda st: {"quadratic_damping_Ns2_m2": 0.1 * st["force_rms_N"] / st["velocity_rms_m_s"] ** 2},
+    )
+)
+_register(
+    Effect(
+        "series_compliance",
+        "elastic element (screw, nut, bearing, coupling) between the measured terminal and the inertia",
+        "F <- (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2) F,  k = m_eq w^2, c = 2 zeta w m_eq",
+        (
+            _P(
+                "compliance_frequency_Hz",
+                "Hz",
+                True,
+                "natural frequency w / 2 pi of m_eq on the series spring",
+            ),
+            _P("compliance_damping_ratio", "1", True, "damping ratio zeta of that mode"),
+        ),
+        ("acceleration", "frequency"),
+        "filter",
+        _series,
+        starts=lambda st: [
+            {"compliance_frequency_Hz": f * st["cutoff_Hz"], "compliance_damping_ratio": 0.2}
+            for f in (0.25, 0.6, 1.5)
+        ],
+        scales=lambda st: {"compliance_frequency_Hz": st["cutoff_Hz"], "compliance_damping_ratio": 0.1},
+    )
+)
+_register(
+    Effect(
+        "motor_lag",
+        "first-order lag between the recorded force (command/current) and the force on the mechanism",
+        "F_rec = F + tau dF/dt",
+        (_P("lag_time_s", "s", False, "time constant tau"),),
+        ("acceleration", "frequency"),
+        "filter",
+        _lag,
+        starts=lambda st: [{"lag_time_s": 0.0}],
+        scales=lambda st: {"lag_time_s": 1.0 / (2 * math.pi * st["cutoff_Hz"])},
+    )
+)
+_register(
+    Effect(
+        "temperature_drift",
+        "friction changing with temperature (lubricant viscosity); time is the proxy without a "
+        "temperature column",
+        "alpha (T - T_ref) F_friction",
+        (
+            _P(
+                "drift_coefficient_per_unit",
+                "1/K or 1/s",
+                False,
+                "relative friction change per kelvin (per second of the record without temperature)",
+            ),
+        ),
+        ("temperature", "time"),
+        "additive",
+        _drift,
+        starts=lambda st: [{"drift_coefficient_per_unit": 0.0}],
+        scales=lambda st: {"drift_coefficient_per_unit": 0.1 / max(st["temperature_span"], 1e-9)},
+    )
+)
 
 
 def effect(name: str) -> Effect:

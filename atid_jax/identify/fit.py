@@ -95,8 +95,16 @@ def levenberg_marquardt(residual, u0, free, max_steps: int, rtol: float = 1e-10)
 
     n_res = jax.eval_shape(residual, u0).shape[0]
     z = jnp.zeros_like(u0)
-    init = (u0, z, jnp.zeros(n_res), jnp.zeros((n_res, u0.shape[0])), jnp.asarray(jnp.inf), jnp.asarray(1e-3),
-            jnp.asarray(0), jnp.asarray(False))
+    init = (
+        u0,
+        z,
+        jnp.zeros(n_res),
+        jnp.zeros((n_res, u0.shape[0])),
+        jnp.asarray(jnp.inf),
+        jnp.asarray(1e-3),
+        jnp.asarray(0),
+        jnp.asarray(False),
+    )
     u, _, r, _, c, lam, k, done = jax.lax.while_loop(cond, body, init)
     return u, 2.0 * c, k - 1, done
 
@@ -123,7 +131,10 @@ def _solve_optimistix(theta0, free, on, scale, is_log, recs, consts, f_scale, la
 
 @functools.partial(jax.jit, static_argnames=("layout",))
 def _predict_all(theta, on, recs, consts, layout: Layout):
-    return [(predict(layout, theta, on, r, consts, True), predict(layout, theta, on, r, consts, False)) for r in recs]
+    return [
+        (predict(layout, theta, on, r, consts, True), predict(layout, theta, on, r, consts, False))
+        for r in recs
+    ]
 
 
 def evaluate(layout: Layout, theta, on, recs: tuple[RecordArrays, ...], consts: Consts):
@@ -133,7 +144,12 @@ def evaluate(layout: Layout, theta, on, recs: tuple[RecordArrays, ...], consts: 
 
 
 def weighted_rss(preds, recs) -> float:
-    return float(sum(np.sum(np.asarray(r.weight) * (np.asarray(r.force) - p) ** 2) for p, r in zip(preds, recs, strict=True)))
+    return float(
+        sum(
+            np.sum(np.asarray(r.weight) * (np.asarray(r.force) - p) ** 2)
+            for p, r in zip(preds, recs, strict=True)
+        )
+    )
 
 
 def fit(
@@ -156,8 +172,16 @@ def fit(
     """
     fn = _solve if solver == "lm" else _solve_optimistix
     theta, rss, steps, ok = fn(
-        jnp.asarray(theta0, float), jnp.asarray(free), jnp.asarray(on, float), jnp.asarray(scale, float),
-        jnp.asarray(layout.is_log), tuple(recs), consts, jnp.asarray(f_scale, float), layout, int(max_steps),
+        jnp.asarray(theta0, float),
+        jnp.asarray(free),
+        jnp.asarray(on, float),
+        jnp.asarray(scale, float),
+        jnp.asarray(layout.is_log),
+        tuple(recs),
+        consts,
+        jnp.asarray(f_scale, float),
+        layout,
+        int(max_steps),
     )
     theta = np.asarray(theta)
     rss = float(rss)

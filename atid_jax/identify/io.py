@@ -118,7 +118,8 @@ def check_record(name: str, columns: dict[str, np.ndarray], where: str | None = 
         bad = np.flatnonzero(~np.isfinite(arr))
         if bad.size:
             raise DatasetError(
-                f"{where}: column {col!r}, row {bad[0] + 1}: value {float(arr[bad[0]])} is not a finite number"
+                f"{where}: column {col!r}, row {bad[0] + 1}: value {float(arr[bad[0]])} is not a "
+                "finite number"
             )
     t = columns["time_s"]
     dt = np.diff(t)
@@ -126,7 +127,8 @@ def check_record(name: str, columns: dict[str, np.ndarray], where: str | None = 
     if bad.size:
         k = bad[0] + 1  # row index (1-based) of the later sample is k + 1
         raise DatasetError(
-            f"{where}: column 'time_s', row {k + 1}: time {float(t[k])} is not after row {k} ({float(t[k - 1])}); "
+            f"{where}: column 'time_s', row {k + 1}: time {float(t[k])} is not after row {k} "
+            f"({float(t[k - 1])}); "
             "expected strictly increasing time"
         )
     step = float(np.median(dt))
@@ -233,11 +235,12 @@ def read_manifest_dataset(folder: Path) -> Dataset:
     records = []
     for i, rec in enumerate(recs, start=1):
         if not isinstance(rec, dict) or not isinstance(rec.get("file"), str):
-            raise DatasetError(f"{mpath}: [[records]] entry {i}: expected file = \"NAME.csv\"")
+            raise DatasetError(f'{mpath}: [[records]] entry {i}: expected file = "NAME.csv"')
         role = rec.get("role")
         if role not in ROLES:
             raise DatasetError(
-                f"{mpath}: [[records]] entry {i} ({rec['file']}): role = {role!r}; expected 'fit' or 'validate'"
+                f"{mpath}: [[records]] entry {i} ({rec['file']}): role = {role!r}; expected 'fit' or "
+                "'validate'"
             )
         records.append(read_csv_record(folder / rec["file"], role, rec["file"]))
     out = Dataset(
@@ -259,7 +262,8 @@ def _check_roles(ds: Dataset, where: str) -> None:
     steps = {round(r.dt_s, 12) for r in ds.records}
     if max(steps) > (1 + UNIFORM_TOL) * min(steps):
         raise DatasetError(
-            f"{where}: records have different sampling steps ({', '.join(f'{s:g}' for s in sorted(steps))} s); "
+            f"{where}: records have different sampling steps "
+            f"({', '.join(f'{s:g}' for s in sorted(steps))} s); "
             "expected one sampling rate for the whole dataset"
         )
 
@@ -282,7 +286,8 @@ def load_dataset(path: str | Path) -> Dataset:
     if brfd.is_brfd_folder(path):
         return brfd.load_brfd(path)
     raise DatasetError(
-        f"{path / 'manifest.toml'}: manifest not found (and the folder is not a known real dataset: EMPS, BRFD)"
+        f"{path / 'manifest.toml'}: manifest not found (and the folder is not a known real dataset: "
+        "EMPS, BRFD)"
     )
 
 
@@ -297,7 +302,13 @@ def write_dataset(
     """Write a dataset in the manifest format: `records` = [(file, role, columns)]."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    lines = ["[dataset]", f'name = "{name}"', f'actuator = "{actuator}"', f'description = "{description}"', ""]
+    lines = [
+        "[dataset]",
+        f'name = "{name}"',
+        f'actuator = "{actuator}"',
+        f'description = "{description}"',
+        "",
+    ]
     lines.append("[parameters]")
     for k, v in (parameters or {}).items():
         lines.append(f"{k} = {v!r}")

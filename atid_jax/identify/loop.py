@@ -129,7 +129,9 @@ def prepare(dataset: Dataset, settings: Settings) -> Problem:
     f_rms = math.sqrt(_wmean([f.force_N**2 for f in ff], ws))
     v_rms = math.sqrt(_wmean([f.v_m_s**2 for f in ff], ws))
     if not (f_rms > 0 and v_rms > 0):
-        raise DatasetError(f"{dataset.source}: the fit records have no motion or no force; nothing to identify")
+        raise DatasetError(
+            f"{dataset.source}: the fit records have no motion or no force; nothing to identify"
+        )
     uses_temp = all(f.temperature_C is not None for f in feats)
     temp_list = [f.temperature_C if uses_temp else f.t_s for f in ff]
     temp_ref = _wmean(temp_list, ws)
@@ -137,10 +139,14 @@ def prepare(dataset: Dataset, settings: Settings) -> Problem:
     stats = {
         "force_rms_N": f_rms,
         "velocity_rms_m_s": v_rms,
-        "velocity_p95_m_s": float(np.quantile(np.abs(np.concatenate([f.v_m_s[f.weight > 0] for f in ff])), 0.95)),
+        "velocity_p95_m_s": float(
+            np.quantile(np.abs(np.concatenate([f.v_m_s[f.weight > 0] for f in ff])), 0.95)
+        ),
         "position_span_m": float(np.ptp(zs)),
         "cutoff_Hz": fc,
-        "temperature_span": float(np.ptp(np.concatenate([t[f.weight > 0] for t, f in zip(temp_list, ff, strict=True)]))),
+        "temperature_span": float(
+            np.ptp(np.concatenate([t[f.weight > 0] for t, f in zip(temp_list, ff, strict=True)]))
+        ),
         "uses_temperature": uses_temp,
     }
     width = settings.friction_width_fraction * v_rms
@@ -168,8 +174,23 @@ def prepare(dataset: Dataset, settings: Settings) -> Problem:
         scale[sl] = [sc[p.name] for p in eff.params]
         theta[sl] = [st0[p.name] for p in eff.params]
     return Problem(
-        dataset, settings, spec, layout, ff, fv, consts, stats, scale, theta, known, recs_fit, recs_val, fc, f_rms,
-        rs.n_effective([f.weight for f in fv], dt, fc), uses_temp,
+        dataset,
+        settings,
+        spec,
+        layout,
+        ff,
+        fv,
+        consts,
+        stats,
+        scale,
+        theta,
+        known,
+        recs_fit,
+        recs_val,
+        fc,
+        f_rms,
+        rs.n_effective([f.weight for f in fv], dt, fc),
+        uses_temp,
     )
 
 
@@ -198,7 +219,11 @@ def _linear_start(spec: BenchSpec, feats, width, initial, known) -> np.ndarray:
             if spec.actuator == "pf":
                 r = spec.gear_ratio
                 w = r * G * f.v_m_s
-                rhs -= spec.gear_factor * G * (spec.gear_coulomb_Nm * np.tanh(w / (r * G * width)) + spec.gear_viscous_Nms * w)
+                rhs -= (
+                    spec.gear_factor
+                    * G
+                    * (spec.gear_coulomb_Nm * np.tanh(w / (r * G * width)) + spec.gear_viscous_Nms * w)
+                )
         cols.append(X[m])
         y.append(rhs[m])
     X, y = np.concatenate(cols), np.concatenate(y)
@@ -233,20 +258,38 @@ def _stage(pb, theta, label, effects, rss_fit, pred_fit, pred_val, raw_fit, raw_
             den += float(np.sum(y[m] ** 2))
         return math.sqrt(num / den)
 
-    rss_val = float(sum(np.sum(f.weight * (f.force_N - p) ** 2) for f, p in zip(pb.feats_val, pred_val, strict=True)))
+    rss_val = float(
+        sum(np.sum(f.weight * (f.force_N - p) ** 2) for f, p in zip(pb.feats_val, pred_val, strict=True))
+    )
     return Stage(
-        label=label, effects=tuple(effects), theta=np.asarray(theta, float), rss_fit=float(rss_fit), rss_val=rss_val,
-        nrmse_val=nrmse(pb.feats_val, raw_val), nrmse_val_in_band=nrmse(pb.feats_val, pred_val, raw=False),
+        label=label,
+        effects=tuple(effects),
+        theta=np.asarray(theta, float),
+        rss_fit=float(rss_fit),
+        rss_val=rss_val,
+        nrmse_val=nrmse(pb.feats_val, raw_val),
+        nrmse_val_in_band=nrmse(pb.feats_val, pred_val, raw=False),
         nrmse_fit=nrmse(pb.feats_fit, raw_fit),
         nrmse_val_records={f.name: nrmse([f], [p]) for f, p in zip(pb.feats_val, raw_val, strict=True)},
-        pred_fit=pred_fit, pred_val=pred_val, raw_fit=raw_fit, raw_val=raw_val, flexible=flexible,
+        pred_fit=pred_fit,
+        pred_val=pred_val,
+        raw_fit=raw_fit,
+        raw_val=raw_val,
+        flexible=flexible,
     )
 
 
 def noise_of(pb: Problem, stage: Stage) -> dict:
     raw = [f.force_raw_N - p for f, p in zip(pb.feats_val, stage.raw_val, strict=True)]
-    out = rs.noise_floor(raw, [f.weight for f in pb.feats_val], pb.feats_val[0].dt_s, pb.cutoff_Hz,
-                         pb.settings.filter_order, _val_force_rms(pb), 0.5 / pb.dataset.records[0].dt_s)
+    out = rs.noise_floor(
+        raw,
+        [f.weight for f in pb.feats_val],
+        pb.feats_val[0].dt_s,
+        pb.cutoff_Hz,
+        pb.settings.filter_order,
+        _val_force_rms(pb),
+        0.5 / pb.dataset.records[0].dt_s,
+    )
     n = sum(float(np.sum(f.weight)) for f in pb.feats_val)
     out["residual_in_band_rms_N"] = math.sqrt(stage.rss_val / n)
     out["ratio_to_floor"] = out["residual_in_band_rms_N"] / max(out["in_band_rms_N"], 1e-300)
@@ -270,7 +313,9 @@ def _starts(pb: Problem, name: str, stage: Stage) -> list[dict]:
         if lam_min >= lam_max:
             return []
         res = [f.force_N - p for f, p in zip(pb.feats_fit, stage.pred_fit, strict=True)]
-        peaks = period_scan(res, [f.z_m for f in pb.feats_fit], [f.weight for f in pb.feats_fit], lam_min, lam_max)
+        peaks = period_scan(
+            res, [f.z_m for f in pb.feats_fit], [f.weight for f in pb.feats_fit], lam_min, lam_max
+        )
         stats["period_starts_m"] = [lam for lam, _ in peaks[:3]]
         if pb.spec.lead_m and lam_min < pb.spec.lead_m < lam_max:
             stats["period_starts_m"].append(pb.spec.lead_m)
@@ -290,7 +335,9 @@ def _fit_with(pb: Problem, effects: tuple[str, ...], theta_from: np.ndarray, new
         if new:
             sl = lay.slice_of(new)
             theta0[sl] = [st[p.name] for p in EFFECTS[new].params]
-        r = fit(lay, pb.recs_fit, pb.consts, theta0, free, on, pb.scale, pb.force_rms_N, pb.settings.max_steps)
+        r = fit(
+            lay, pb.recs_fit, pb.consts, theta0, free, on, pb.scale, pb.force_rms_N, pb.settings.max_steps
+        )
         if best is None or r.rss < best.rss:
             best = r
     return best, on
@@ -307,14 +354,19 @@ def identify(dataset: Dataset, settings: Settings | None = None, log=None) -> Id
     stage = _score(pb, r0.theta, on0, "declared", (), r0.rss)
     stages, rounds, added = [stage], [], []
     noise_before, dep_before = noise_of(pb, stage), dependence_of(pb, stage)
-    say(f"declared fit: validation NRMSE {stage.nrmse_val:.4f} (noise floor {noise_before['nrmse_floor']:.4f})")
+    say(
+        f"declared fit: validation NRMSE {stage.nrmse_val:.4f} (noise floor "
+        f"{noise_before['nrmse_floor']:.4f})"
+    )
     stop = "max_effects reached"
     log_n = math.log(pb.n_eff_val)
     for _ in range(settings.max_effects):
         noise = noise_of(pb, stage)
         if noise["ratio_to_floor"] <= settings.noise_floor_factor:
-            stop = (f"residual at the noise floor (in-band RMS {noise['residual_in_band_rms_N']:.4g} N = "
-                    f"{noise['ratio_to_floor']:.2f} x floor)")
+            stop = (
+                f"residual at the noise floor (in-band RMS {noise['residual_in_band_rms_N']:.4g} N = "
+                f"{noise['ratio_to_floor']:.2f} x floor)"
+            )
             break
         cands = []
         for name in lay.effects:
@@ -325,13 +377,18 @@ def identify(dataset: Dataset, settings: Settings | None = None, log=None) -> Id
                 continue
             r, on = _fit_with(pb, stage.effects, stage.theta, name, starts)
             pv, _ = evaluate(lay, r.theta, on, pb.recs_val, pb.consts)
-            rss_val = float(sum(np.sum(f.weight * (f.force_N - p) ** 2) for f, p in zip(pb.feats_val, pv, strict=True)))
+            rss_val = float(
+                sum(np.sum(f.weight * (f.force_N - p) ** 2) for f, p in zip(pb.feats_val, pv, strict=True))
+            )
             k = len(EFFECTS[name].params)
             d_bic = pb.n_eff_val * math.log(max(rss_val, 1e-300) / stage.rss_val) + k * log_n
             cands.append(Candidate(name, 1.0 - rss_val / stage.rss_val, d_bic, rss_val, r.theta, r.rss))
         cands.sort(key=lambda c: c.delta_bic)
         rounds.append(cands)
-        say("  candidates: " + ", ".join(f"{c.name} {c.share:+.1%} (dBIC {c.delta_bic:.0f})" for c in cands[:5]))
+        say(
+            "  candidates: "
+            + ", ".join(f"{c.name} {c.share:+.1%} (dBIC {c.delta_bic:.0f})" for c in cands[:5])
+        )
         best = cands[0] if cands else None
         if best is None or best.delta_bic > -settings.bic_threshold or best.share < settings.min_share:
             stop = "no library effect explains a significant part of the held-out residual"
@@ -347,36 +404,65 @@ def identify(dataset: Dataset, settings: Settings | None = None, log=None) -> Id
         stop = "max_effects reached"
     # unnamed fallback
     noise = noise_of(pb, stage)
-    if settings.flexible_fallback and noise["ratio_to_floor"] > settings.noise_floor_factor and "noise floor" not in stop:
+    if (
+        settings.flexible_fallback
+        and noise["ratio_to_floor"] > settings.noise_floor_factor
+        and "noise floor" not in stop
+    ):
         res_f = [f.force_N - p for f, p in zip(pb.feats_fit, stage.pred_fit, strict=True)]
         res_v = [f.force_N - p for f, p in zip(pb.feats_val, stage.pred_val, strict=True)]
         flex = rs.flexible_correction(
-            res_f, pb.states(pb.feats_fit, stage.raw_fit), [f.weight for f in pb.feats_fit],
-            res_v, pb.states(pb.feats_val, stage.raw_val), [f.weight for f in pb.feats_val],
-            pb.n_eff_val, settings.min_share, settings.bic_threshold, float(pb.consts.width_m_s),
+            res_f,
+            pb.states(pb.feats_fit, stage.raw_fit),
+            [f.weight for f in pb.feats_fit],
+            res_v,
+            pb.states(pb.feats_val, stage.raw_val),
+            [f.weight for f in pb.feats_val],
+            pb.n_eff_val,
+            settings.min_share,
+            settings.bic_threshold,
+            float(pb.consts.width_m_s),
         )
         if flex is not None:
             on = lay.on_vector(set(stage.effects))
-            new = _score(pb, stage.theta, on, "+unnamed_correction", stage.effects, stage.rss_fit, flexible=flex)
-            added.append({
-                "name": "unnamed_correction",
-                "named": False,
-                "note": "no library effect explains this part of the residual: the effect is unnamed; a sparse "
-                        "basis of the listed states stands in for it",
-                "parameters": {"basis": "Legendre degree 1-5 per state (+ sgn(v); Fourier 1-3 for the angle)",
-                               "n_coefficients": int(len(flex.coefficients))},
-                "depends_on": list(flex.states),
-                "share_of_residual_explained": flex.share,
-                "delta_bic": flex.delta_bic,
-                "nrmse_before": stage.nrmse_val,
-                "nrmse_after": new.nrmse_val,
-            })
-            say(f"unnamed correction in {', '.join(flex.states)}: validation NRMSE {stage.nrmse_val:.4f} -> "
-                f"{new.nrmse_val:.4f}")
+            new = _score(
+                pb, stage.theta, on, "+unnamed_correction", stage.effects, stage.rss_fit, flexible=flex
+            )
+            added.append(
+                {
+                    "name": "unnamed_correction",
+                    "named": False,
+                    "note": "no library effect explains this part of the residual: the effect is "
+                    "unnamed; a sparse "
+                    "basis of the listed states stands in for it",
+                    "parameters": {
+                        "basis": "Legendre degree 1-5 per state (+ sgn(v); Fourier 1-3 for the angle)",
+                        "n_coefficients": int(len(flex.coefficients)),
+                    },
+                    "depends_on": list(flex.states),
+                    "share_of_residual_explained": flex.share,
+                    "delta_bic": flex.delta_bic,
+                    "nrmse_before": stage.nrmse_val,
+                    "nrmse_after": new.nrmse_val,
+                }
+            )
+            say(
+                f"unnamed correction in {', '.join(flex.states)}: validation NRMSE {stage.nrmse_val:.4f} -> "
+                f"{new.nrmse_val:.4f}"
+            )
             stage = new
             stages.append(stage)
-    return IdentifyResult(pb, stages, rounds, added, stop, noise_before, noise_of(pb, stage), dep_before,
-                          dependence_of(pb, stage))
+    return IdentifyResult(
+        pb,
+        stages,
+        rounds,
+        added,
+        stop,
+        noise_before,
+        noise_of(pb, stage),
+        dep_before,
+        dependence_of(pb, stage),
+    )
 
 
 def parameters_of(pb: Problem, stage: Stage) -> dict[str, float]:
@@ -399,7 +485,9 @@ def effect_parameters(pb: Problem, theta, name: str) -> dict[str, float]:
     if name == "position_periodic":
         vals["periodic_amplitude_N"] = math.hypot(vals["periodic_cos_N"], vals["periodic_sin_N"])
     if name == "temperature_drift":
-        vals["drift_variable"] = "temperature_C" if pb.uses_temperature else "time_s (proxy: no temperature column)"
+        vals["drift_variable"] = (
+            "temperature_C" if pb.uses_temperature else "time_s (proxy: no temperature column)"
+        )
     return vals
 
 

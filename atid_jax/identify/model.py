@@ -104,7 +104,9 @@ class Consts(NamedTuple):
 
 def make_layout(spec: BenchSpec, candidates, pad: int) -> Layout:
     """Effects allowed: the candidates, less those already in the declared model."""
-    effects = tuple(e for e in EFFECTS if e in candidates and not (e == "offset" and spec.actuator == "drive"))
+    effects = tuple(
+        e for e in EFFECTS if e in candidates and not (e == "offset" and spec.actuator == "drive")
+    )
     return Layout(spec, effects, pad)
 
 
@@ -112,9 +114,14 @@ def to_arrays(feats, temp_ref: float, use_temperature: bool, gain: np.ndarray, p
     """Features -> device arrays (T - T_ref from the temperature column, or the time proxy)."""
     temp = feats.temperature_C if (use_temperature and feats.temperature_C is not None) else feats.t_s
     return RecordArrays(
-        z=jnp.asarray(feats.z_m), v=jnp.asarray(feats.v_m_s), a=jnp.asarray(feats.a_m_s2),
-        t=jnp.asarray(feats.t_s), temp=jnp.asarray(temp - temp_ref), force=jnp.asarray(feats.force_N),
-        weight=jnp.asarray(feats.weight), gain=jnp.asarray(gain),
+        z=jnp.asarray(feats.z_m),
+        v=jnp.asarray(feats.v_m_s),
+        a=jnp.asarray(feats.a_m_s2),
+        t=jnp.asarray(feats.t_s),
+        temp=jnp.asarray(temp - temp_ref),
+        force=jnp.asarray(feats.force_N),
+        weight=jnp.asarray(feats.weight),
+        gain=jnp.asarray(gain),
         jw=jnp.asarray(2j * np.pi * np.fft.rfftfreq(fft_length(feats.n, pad), feats.dt_s)),
     )
 

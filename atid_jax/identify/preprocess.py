@@ -7,8 +7,8 @@ k_s x 1 um = 100 N of force, so the contact deflection is not reconstructed from
 
 1. z is low-passed by a zero-phase filter L with the magnitude of a forward-backward Butterworth
    filter, |L(f)| = 1 / (1 + (f / f_c)^(2n)) (order n, cut-off f_c, default 50 Hz), applied in
-   the frequency domain (FFT of a smooth periodic extension), and z', z'' are central differences of L z: the noise
-   gain of d/dt is bounded by (2 pi f_c)^k instead of (2 / dt)^k.
+   the frequency domain (FFT of a smooth periodic extension), and z', z'' are central
+   differences of L z: the noise gain of d/dt is bounded by (2 pi f_c)^k instead of (2 / dt)^k.
 2. The measured force gets the same filter and so does the model force ("parallel filtering",
    as in the IDIM-LS practice of robotics): the fit compares L F with L f(L z, ...). Filtering
    the model output too matters for the non-smooth terms: a Coulomb step of the model at a
@@ -34,8 +34,16 @@ from .io import Record
 from .settings import Settings
 
 __all__ = [
-    "Features", "lowpass", "filter_gain", "apply_gain", "extend", "fft_length", "pad_length", "preprocess",
-    "effective_cutoff_Hz", "decimation_factor",
+    "Features",
+    "lowpass",
+    "filter_gain",
+    "apply_gain",
+    "extend",
+    "fft_length",
+    "pad_length",
+    "preprocess",
+    "effective_cutoff_Hz",
+    "decimation_factor",
 ]
 
 

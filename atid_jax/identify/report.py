@@ -59,38 +59,61 @@ def build_report(res: IdentifyResult, figures: list[str] | None = None) -> dict:
     base_desc = DRIVE_PARAMETERS if spec.actuator == "drive" else SCREW_PARAMETERS
     stages = []
     for st in res.stages:
-        stages.append({
-            "stage": st.label,
-            "effects": list(st.effects),
-            "parameters": parameters_of(pb, st),
-            "nrmse_validate": st.nrmse_val,
-            "nrmse_validate_in_band": st.nrmse_val_in_band,
-            "nrmse_fit": st.nrmse_fit,
-            "nrmse_validate_records": st.nrmse_val_records,
-        })
+        stages.append(
+            {
+                "stage": st.label,
+                "effects": list(st.effects),
+                "parameters": parameters_of(pb, st),
+                "nrmse_validate": st.nrmse_val,
+                "nrmse_validate_in_band": st.nrmse_val_in_band,
+                "nrmse_fit": st.nrmse_fit,
+                "nrmse_validate_records": st.nrmse_val_records,
+            }
+        )
     rounds = [
-        [{"name": c.name, "share_of_residual_explained": c.share, "delta_bic": c.delta_bic, "accepted": c.accepted}
-         for c in rnd]
+        [
+            {
+                "name": c.name,
+                "share_of_residual_explained": c.share,
+                "delta_bic": c.delta_bic,
+                "accepted": c.accepted,
+            }
+            for c in rnd
+        ]
         for rnd in res.rounds
     ]
     out = {
         "dataset": {
-            "name": pb.dataset.name, "source": pb.dataset.source, "adapter": pb.dataset.adapter,
-            "actuator": spec.actuator, "notes": pb.dataset.notes,
-            "records": [{"name": r.name, "role": r.role, "samples": r.n, "dt_s": r.dt_s} for r in pb.dataset.records],
+            "name": pb.dataset.name,
+            "source": pb.dataset.source,
+            "adapter": pb.dataset.adapter,
+            "actuator": spec.actuator,
+            "notes": pb.dataset.notes,
+            "records": [
+                {"name": r.name, "role": r.role, "samples": r.n, "dt_s": r.dt_s} for r in pb.dataset.records
+            ],
         },
         "declared_model": {
             "actuator": spec.actuator,
             "formula": spec.formula,
-            "parameters": {n: {"unit": base_desc[n][0], "description": base_desc[n][1],
-                               "known": bool(k), "start": float(v)}
-                           for n, k, v in zip(spec.parameters, spec.known, pb.theta_start, strict=False)},
+            "parameters": {
+                n: {
+                    "unit": base_desc[n][0],
+                    "description": base_desc[n][1],
+                    "known": bool(k),
+                    "start": float(v),
+                }
+                for n, k, v in zip(spec.parameters, spec.known, pb.theta_start, strict=False)
+            },
             "fixed_not_identified": [{"name": n, "value": v, "why": w} for n, v, w in spec.fixed],
             "formulation": (
                 "rigid-contact inverse model force = f(z, z', z''); z low-passed by a zero-phase Butterworth-"
-                f"magnitude filter (order {pb.settings.filter_order}, f_c = {pb.cutoff_Hz:g} Hz), derivatives by "
-                "central differences; the same filter on the measured and the model force (parallel filtering); "
-                f"sgn(v) = tanh(v / {float(pb.consts.width_m_s):.3g} m/s); {pb.settings.trim_s:g} s (>= 3/f_c) "
+                f"magnitude filter (order {pb.settings.filter_order}, f_c = {pb.cutoff_Hz:g} Hz), "
+                "derivatives by "
+                "central differences; the same filter on the measured and the model force (parallel "
+                "filtering); "
+                f"sgn(v) = tanh(v / {float(pb.consts.width_m_s):.3g} m/s); {pb.settings.trim_s:g} s "
+                "(>= 3/f_c) "
                 "trimmed at each record end"
             ),
         },
@@ -225,24 +248,32 @@ def summary(report: dict) -> str:
     """A readable summary for stdout."""
     lines = []
     ds, dm = report["dataset"], report["declared_model"]
-    lines.append(f"dataset {ds['name']} ({ds['adapter']}), actuator {dm['actuator']}: "
-                 f"{sum(r['role'] == 'fit' for r in ds['records'])} fit, "
-                 f"{sum(r['role'] == 'validate' for r in ds['records'])} validate record(s)")
+    lines.append(
+        f"dataset {ds['name']} ({ds['adapter']}), actuator {dm['actuator']}: "
+        f"{sum(r['role'] == 'fit' for r in ds['records'])} fit, "
+        f"{sum(r['role'] == 'validate' for r in ds['records'])} validate record(s)"
+    )
     lines.append(f"declared model: {dm['formula']}")
     for st in report["fitted_parameters"]:
         ps = ", ".join(f"{k} = {v:.5g}" for k, v in st["parameters"].items() if isinstance(v, (int, float)))
         lines.append(f"  [{st['stage']}] NRMSE validate {st['nrmse_validate']:.4f}  {ps}")
     ax = report["axial_equivalents"]
-    lines.append(f"axial equivalents (load side, final): inertance {ax['inertance_kg']:.4g} kg, Coulomb "
-                 f"{ax['coulomb_friction_N']:.4g} N, viscous {ax['viscous_friction_Ns_m']:.4g} N s/m")
+    lines.append(
+        f"axial equivalents (load side, final): inertance {ax['inertance_kg']:.4g} kg, Coulomb "
+        f"{ax['coulomb_friction_N']:.4g} N, viscous {ax['viscous_friction_Ns_m']:.4g} N s/m"
+    )
     nf = report["noise_floor"]["after"]["nrmse_floor"]
-    lines.append(f"validation NRMSE: before {report['nrmse_before']:.4f} -> after {report['nrmse_after']:.4f} "
-                 f"(noise floor ~{nf:.4f})")
+    lines.append(
+        f"validation NRMSE: before {report['nrmse_before']:.4f} -> after {report['nrmse_after']:.4f} "
+        f"(noise floor ~{nf:.4f})"
+    )
     if report["added_effects"]:
         for a in report["added_effects"]:
             tag = "" if a.get("named", True) else "  [UNNAMED effect]"
-            lines.append(f"  added {a['name']}{tag}: explains {a['share_of_residual_explained']:.1%} of the held-out "
-                         f"residual, depends on {', '.join(a['depends_on'])}")
+            lines.append(
+                f"  added {a['name']}{tag}: explains {a['share_of_residual_explained']:.1%} of the held-out "
+                f"residual, depends on {', '.join(a['depends_on'])}"
+            )
     else:
         lines.append("  no effect added")
     lines.append(f"stopped: {report['stop_reason']}")

@@ -31,7 +31,6 @@ import math
 import numpy as np
 from scipy import signal
 
-
 __all__ = [
     "STATE_NAMES",
     "states_of",
@@ -45,7 +44,13 @@ __all__ = [
 ]
 
 STATE_NAMES = (
-    "velocity", "position", "rotation_angle", "transmitted_force", "acceleration", "time", "temperature",
+    "velocity",
+    "position",
+    "rotation_angle",
+    "transmitted_force",
+    "acceleration",
+    "time",
+    "temperature",
 )
 
 
@@ -75,8 +80,15 @@ def bic(rss: float, n: float, n_eff: float, n_params: int) -> float:
     return n_eff * math.log(max(rss, 1e-300) / n) + n_params * math.log(n_eff)
 
 
-def noise_floor(raw_residuals, weights, dt_s: float, cutoff_Hz: float, order: int, force_rms_N: float,
-                nyquist_in_band_Hz: float | None = None) -> dict:
+def noise_floor(
+    raw_residuals,
+    weights,
+    dt_s: float,
+    cutoff_Hz: float,
+    order: int,
+    force_rms_N: float,
+    nyquist_in_band_Hz: float | None = None,
+) -> dict:
     """White-noise level from the top of the residual spectrum (see the module docstring).
 
     The one-sided PSD level S_0 of the raw residual is the median of its Welch PSD over
@@ -175,8 +187,17 @@ def _design(states, names, ranges, width):
 
 
 def flexible_correction(
-    res_fit, states_fit, w_fit, res_val, states_val, w_val, n_eff_val: float, min_share: float,
-    bic_threshold: float, width_m_s: float, max_groups: int = 3,
+    res_fit,
+    states_fit,
+    w_fit,
+    res_val,
+    states_val,
+    w_val,
+    n_eff_val: float,
+    min_share: float,
+    bic_threshold: float,
+    width_m_s: float,
+    max_groups: int = 3,
 ) -> Flexible | None:
     """Forward selection of state groups (see the module docstring); None when nothing helps."""
     names = [n for n in STATE_NAMES if all(n in s for s in states_fit) and all(n in s for s in states_val)]
@@ -221,4 +242,6 @@ def flexible_correction(
         return None
     total_bic = n_eff_val * math.log(best_rss / start_rss) + p_used * math.log(n_eff_val)
     del n_val
-    return Flexible(chosen, {n: ranges[n] for n in chosen}, best_coef, width_m_s, 1.0 - best_rss / start_rss, total_bic)
+    return Flexible(
+        chosen, {n: ranges[n] for n in chosen}, best_coef, width_m_s, 1.0 - best_rss / start_rss, total_bic
+    )

@@ -53,8 +53,13 @@ class Settings:
 _SECTIONS = {
     "preprocess": ("cutoff_Hz", "filter_order", "trim_s", "friction_width_fraction"),
     "search": (
-        "candidates", "max_effects", "min_share", "bic_threshold", "noise_floor_factor",
-        "flexible_fallback", "max_steps",
+        "candidates",
+        "max_effects",
+        "min_share",
+        "bic_threshold",
+        "noise_floor_factor",
+        "flexible_fallback",
+        "max_steps",
     ),
 }
 

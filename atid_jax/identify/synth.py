@@ -101,8 +101,9 @@ def _compliant_force(actuator, spec, base, effects, t, zf, width, temp, f_n, zet
     def rest_force(y, yd, tt, T):
         # everything except the inertia, evaluated on the mass side
         one = lambda x: jnp.atleast_1d(x)
-        F = _force_from_states(actuator, spec, base, add, one(y), one(yd), one(0.0 * y), jnp.stack([tt, tt + dt]), width,
-                               one(T))
+        F = _force_from_states(
+            actuator, spec, base, add, one(y), one(yd), one(0.0 * y), jnp.stack([tt, tt + dt]), width, one(T)
+        )
         return F[0]
 
     def rhs(x, tt, T):
@@ -171,11 +172,23 @@ def make_dataset(
         temp_var = jnp.asarray(temp - 40.0) if temperature else t - duration_s / 2
         if "series_compliance" in effects:
             p = effects["series_compliance"]
-            F = _compliant_force(actuator, spec, base_v, effects, t, zf, width, temp_var,
-                                 p["compliance_frequency_Hz"], p["compliance_damping_ratio"])
+            F = _compliant_force(
+                actuator,
+                spec,
+                base_v,
+                effects,
+                t,
+                zf,
+                width,
+                temp_var,
+                p["compliance_frequency_Hz"],
+                p["compliance_damping_ratio"],
+            )
         elif "motor_lag" in effects:
             tau = effects["motor_lag"]["lag_time_s"]
-            fn = lambda tt: _truth_force(actuator, spec, base_v, effects, tt, zf, width, temp_var)
+            fn = lambda tt, zf=zf, width=width, temp_var=temp_var: _truth_force(
+                actuator, spec, base_v, effects, tt, zf, width, temp_var
+            )
             F, dF = jax.jvp(fn, (t,), (jnp.ones_like(t),))
             F = F + tau * dF
         else:
@@ -190,5 +203,11 @@ def make_dataset(
         if temperature:
             cols["temperature_C"] = np.round(temp, 1)
         records.append((f"rec{i}_{role}.csv", role, cols))
-    return write_dataset(folder, actuator, records, parameters=known, name=f"synthetic-{actuator}-{seed}",
-                         description="synthetic: " + (", ".join(effects) or "no undeclared effect"))
+    return write_dataset(
+        folder,
+        actuator,
+        records,
+        parameters=known,
+        name=f"synthetic-{actuator}-{seed}",
+        description="synthetic: " + (", ".join(effects) or "no undeclared effect"),
+    )

@@ -1,0 +1,243 @@
+"""The optimisation problem: design -> model -> road responses -> cost, constraint margins.
+
+Cost (the expected ride/handling cost over the optimisation roads, common random numbers)::
+
+    J = w_acc E[rms a_s] / a_ref + w_tire E[rms F_t] / F_ref + w_power E[rms P_A] / P_rated
+
+E[.] is the mean over the optimisation seeds of the per-seed RMS (each seed one road, start-up
+transient discarded); a_ref and F_ref are the exact RMS of the passive TID (r = 0, ideal
+inerter, the base config's k, c, b) on the same ISO 8608 road, so J = w_acc + w_tire for the
+passive TID and every term is dimensionless.
+
+Constraints are margins g_i >= 0 (feasible), each normalised by its limit (1 - value / limit),
+see `optimise.settings.CONSTRAINTS`. Statistical limits use the Gaussian peak estimate
+peak_sigma x RMS (3 sigma: exceeded 0.27 % of the time); the observed sample peaks are reported
+beside them.
+
+Constraint method: augmented Lagrangian for inequalities (Bertsekas; Nocedal & Wright §17.4)::
+
+    L(u; lam, rho) = J(u) + sum_i [ max(0, lam_i - rho (g_i(u) - d_i))^2 - lam_i^2 ] / (2 rho)
+    lam_i <- max(0, lam_i - rho (g_i(u_k) - d_i))            after every iteration
+
+d_i is the safety margin (statistical constraints only): the optimiser aims at g_i >= d_i so
+that the design stays feasible on roads it has not seen. The reported optimum is the best
+iterate that satisfies every g_i >= d_i (a feasibility check on the evaluated iterates, not on
+the penalised value).
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from atid_jax.linear import exact_rms
+from atid_jax.params import Params
+from atid_jax.simulate import roads_for_seeds, solve
+
+from .design import DesignSpace, derived
+from .settings import CONSTRAINTS, OBJECTIVE_TERMS, Settings
+
+__all__ = ["Problem", "STATS", "PEAKS", "H1_CHANNELS"]
+
+STATS = (
+    "rms_body_acc_m_s2",
+    "rms_tire_load_N",
+    "rms_suspension_travel_m",
+    "rms_power_W",
+    "rms_motor_torque_Nm",  # delivered (after the smooth saturation)
+    "rms_command_torque_Nm",  # commanded r a_s P / (2 pi)
+    "rms_motor_speed_rad_s",
+)
+PEAKS = (
+    "peak_motor_torque_Nm",
+    "peak_command_torque_Nm",
+    "peak_motor_speed_rad_s",
+    "peak_power_W",
+    "peak_tire_load_N",
+    "peak_suspension_travel_m",
+)
+H1_CHANNELS = ("road_velocity_m_s", "body_acc_m_s2", "tire_load_N")
+_TINY = 1e-30  # inside sqrt(mean square): keeps d rms / d x finite where a channel is exactly 0 (r = 0)
+
+
+def _rms(x: Array) -> Array:
+    """Per-seed RMS over time (last axis)."""
+    return jnp.sqrt(jnp.mean(x * x, axis=-1) + _TINY)
+
+
+class Problem:
+    """Compiled objective and constraints of one `Settings`.
+
+    `value_and_grad(u, lam, rho, w, roads, base)` — batched over designs (leading axis of u, lam,
+    w), jit-compiled once and reused every iteration; every parameter value enters as a traced
+    leaf (`eqx.tree_at`), so nothing recompiles when the design changes.
+    """
+
+    def __init__(self, s: Settings):
+        self.s = s
+        self.space = DesignSpace(s.variables)
+        self.constraints = tuple(s.constraints.enabled)
+        self.safety = np.array(
+            [s.constraints.safety_margin if CONSTRAINTS[c][1] else 0.0 for c in self.constraints]
+        )
+        self.base = s.params
+        self.validation_base = s.validation_params
+        ref = exact_rms(eqx.tree_at(lambda p: p.control.r_kg, s.params, 0.0))
+        self.references = {
+            "rms_body_acc_m_s2": float(ref["rms_body_acc_m_s2"]),
+            "rms_tire_load_N": float(ref["rms_tire_load_N"]),
+            "rms_power_W": float(s.constraints.limits["motor_power_W"]),
+        }
+        if s.engine == "time":
+            self.roads = roads_for_seeds(s.params, jnp.asarray(s.seeds, dtype=jnp.uint32))
+            self.validation_roads = roads_for_seeds(
+                s.validation_params, jnp.asarray(s.validation_seeds, dtype=jnp.uint32)
+            )
+        else:  # the exact solution does not depend on the road realisation
+            self.roads = self.validation_roads = None
+        vg = jax.value_and_grad(self.lagrangian, has_aux=True)
+        self.value_and_grad = jax.jit(jax.vmap(vg, in_axes=(0, 0, None, 0, None, None)))
+        self.forward = jax.jit(jax.vmap(self.assess_channels, in_axes=(0, 0, None, None)))
+        self._compiled: dict = {}  # batch size -> compiled objective+gradient (ahead of time)
+        self.compiles = 0
+
+    # ---------------------------------------------------------------- pure functions (JAX)
+    def statistics(self, p: Params, roads) -> tuple[dict, dict, Array, dict]:
+        """(RMS statistics, sample peaks, ok flag, channels) of the model `p` on `roads`."""
+        s = self.s
+        G = 2.0 * math.pi / p.screw.lead_m
+        if s.engine == "exact":
+            m = exact_rms(p)
+            st = {k: m[k] for k in STATS if k in m}
+            st["rms_command_torque_Nm"] = m["rms_motor_torque_Nm"]
+            peaks = {k: jnp.asarray(jnp.nan) for k in PEAKS}
+            ok = jnp.all(jnp.isfinite(jnp.stack(list(st.values()))))
+            return st, peaks, ok, {}
+        run = jax.vmap(lambda r: solve(s.model, p, r))(roads)
+        ch = run.channels
+        mean_rms = lambda k: jnp.mean(_rms(ch[k]))
+        st = {
+            "rms_body_acc_m_s2": mean_rms("body_acc_m_s2"),
+            "rms_tire_load_N": mean_rms("tire_load_N"),
+            "rms_suspension_travel_m": mean_rms("suspension_travel_m"),
+            "rms_power_W": mean_rms("actuator_power_W"),
+            "rms_motor_torque_Nm": mean_rms("motor_torque_Nm"),
+            "rms_command_torque_Nm": jnp.abs(p.control.r_kg) / G * mean_rms("body_acc_m_s2"),
+            "rms_motor_speed_rad_s": mean_rms("motor_speed_rad_s"),
+        }
+        amax = lambda x: jnp.max(jnp.abs(x))
+        peaks = {
+            "peak_motor_torque_Nm": amax(ch["motor_torque_Nm"]),
+            "peak_command_torque_Nm": jnp.abs(p.control.r_kg) / G * amax(ch["body_acc_m_s2"]),
+            "peak_motor_speed_rad_s": amax(ch["motor_speed_rad_s"]),
+            "peak_power_W": amax(ch["actuator_power_W"]),
+            "peak_tire_load_N": amax(ch["tire_load_N"]),
+            "peak_suspension_travel_m": amax(ch["suspension_travel_m"]),
+        }
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in ch.values()]))
+        ok = jnp.all(run.result == 0) & finite
+        return st, peaks, ok, {k: ch[k] for k in H1_CHANNELS}
+
+    def margins(self, st: dict, der: dict, p: Params) -> tuple[Array, Array]:
+        """(margins g (m,), constrained values (m,)) in the order of `self.constraints`."""
+        c, k = self.s.constraints, self.s.constraints.peak_sigma
+        lim = c.limits
+        fw = self.s.flywheel
+        table = {
+            "motor_peak_torque": (k * st["rms_command_torque_Nm"], lim["motor_peak_torque_Nm"]),
+            "motor_rms_torque": (st["rms_motor_torque_Nm"], lim["motor_rms_torque_Nm"]),
+            "motor_speed": (k * st["rms_motor_speed_rad_s"], lim["motor_speed_rad_s"]),
+            "motor_power": (st["rms_power_W"], lim["motor_power_W"]),
+            "working_space": (k * st["rms_suspension_travel_m"], lim["working_space_m"]),
+            "tire_load": (k * st["rms_tire_load_N"], der["static_tire_load_N"]),
+            "flywheel_mass": (der["flywheel_mass_kg"], fw.mass_limit_kg),
+        }
+        gs, vals = [], []
+        for name in self.constraints:
+            if name in table:
+                v, limit = table[name]
+                gs.append(1.0 - v / limit)
+                vals.append(v)
+            elif name == "flywheel_realisable":
+                # normalised by the total rotor inertia the inertance needs at this lead
+                v = der["flywheel_inertia_kgm2"]
+                gs.append((v - fw.min_inertia_kgm2) / der["rotor_inertia_total_kgm2"])
+                vals.append(v)
+            elif name == "preload_friction":
+                v = p.screw.static_friction_Nm
+                gs.append(v / der["min_static_friction_Nm"] - 1.0)
+                vals.append(v)
+            else:  # pragma: no cover (settings validate the names)
+                raise KeyError(name)
+        if not gs:
+            return jnp.zeros((0,)), jnp.zeros((0,))
+        return jnp.stack(gs), jnp.stack(vals)
+
+    def _assess(self, u: Array, w: Array, roads, base: Params):
+        x = self.space.to_physical(u)
+        p, der = derived(self.s, self.space, base, x)
+        st, peaks, ok, ch = self.statistics(p, roads)
+        refs = self.references
+        terms = jnp.stack([
+            st["rms_body_acc_m_s2"] / refs["rms_body_acc_m_s2"],
+            st["rms_tire_load_N"] / refs["rms_tire_load_N"],
+            st["rms_power_W"] / refs["rms_power_W"],
+        ])
+        g, vals = self.margins(st, der, p)
+        aux = {"objective": jnp.dot(w, terms), "terms": terms, "margins": g, "values": vals,
+               "stats": st, "peaks": peaks, "derived": der, "ok": ok, "x": x}
+        return aux, ch
+
+    def assess(self, u: Array, w: Array, roads, base: Params) -> dict:
+        """Objective, terms, margins, statistics of the design u (normalised) with weights w."""
+        return self._assess(u, w, roads, base)[0]
+
+    def assess_channels(self, u, w, roads, base):
+        return self._assess(u, w, roads, base)
+
+    def lagrangian(self, u, lam, rho, w, roads, base):
+        """Augmented Lagrangian (see the module docstring) and the assessment as aux."""
+        aux = self.assess(u, w, roads, base)
+        gt = aux["margins"] - jnp.asarray(self.safety)
+        pen = jnp.sum(jnp.maximum(0.0, lam - rho * gt) ** 2 - lam**2) / (2.0 * rho)
+        aux["penalty"] = pen
+        return aux["objective"] + pen, aux
+
+    # ---------------------------------------------------------------- helpers (NumPy side)
+    @property
+    def n_terms(self) -> int:
+        return len(OBJECTIVE_TERMS)
+
+    def weights(self, rows=None) -> np.ndarray:
+        """(K, n_terms) weight matrix: the config's single weight vector, or `rows`."""
+        if rows is None:
+            rows = [self.s.weights]
+        return np.asarray(rows, dtype=np.float64)
+
+    def objective_of(self, aux_terms: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return np.asarray(aux_terms) @ np.asarray(w)
+
+    def compiled_value_and_grad(self, u, lam, rho, w):
+        """The objective+gradient compiled ahead of time for this batch shape, once per process.
+
+        The returned executable is called every iteration; it cannot retrace or recompile (a
+        call with other shapes or dtypes raises instead), so "compiled once" is structural.
+        """
+        K = int(np.shape(u)[0])
+        if K not in self._compiled:
+            self._compiled[K] = self.value_and_grad.lower(
+                jnp.asarray(u), jnp.asarray(lam), jnp.asarray(rho, dtype=jnp.float64), jnp.asarray(w),
+                self.roads, self.base,
+            ).compile()
+            self.compiles += 1
+        return self._compiled[K]
+
+    def compiled_count(self) -> dict[str, int]:
+        """Programs compiled: the objective+gradient (one per batch shape) and the forward check."""
+        size = lambda f: f._cache_size() if hasattr(f, "_cache_size") else -1
+        return {"value_and_grad": self.compiles, "forward": size(self.forward)}
