@@ -1,21 +1,41 @@
 """Load and validate configs: TOML file + ``--set section.name=value`` overrides -> `Params`.
 
 Every check reads its rule from the field metadata in `atid_jax.params`; an invalid value raises
-`ConfigError` naming the file, the field, the value and what was expected.
+`ConfigError` naming the file (or ``--set``), the field, the value and what was expected.
+
+Magnitude (unit) check, for fields whose rule has a ``typical`` range: a nonzero value outside
+that range is accepted with a `ConfigWarning`; one more than `UNIT_FACTOR` times outside it is
+refused, because a unit slip (grams or tonnes for kg, mm for m, N/mm for N/m) is a factor of
+1000. docs/errors.md lists the ranges.
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
+import warnings
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError
+from .errors import ConfigError, ConfigWarning
 from .params import SECTIONS, Params, Rule, field_names, rule_of
 
-__all__ = ["load_config", "parse_override", "from_dict", "default_config_path", "read_toml"]
+__all__ = [
+    "load_config", "parse_override", "from_dict", "default_config_path", "read_toml", "check_value",
+    "UNIT_FACTOR", "MIN_SAVED_SAMPLES",
+]
+
+# a value more than this factor outside its field's typical range is refused as a unit slip
+UNIT_FACTOR = 10.0
+# output samples after the transient below which no metric is defined
+MIN_SAVED_SAMPLES = 2
+# likely unit slip, by (unit, direction of the error)
+_UNIT_HINTS = {
+    ("kg", "above"): "grams", ("kg", "below"): "tonnes", ("m", "above"): "millimetres",
+    ("N/m", "below"): "N/mm or kN/m", ("N·s/m", "below"): "N·s/mm or kN·s/m",
+    ("kg·m²", "above"): "kg·cm² or g·cm²", ("N·m", "above"): "N·mm",
+}
 
 _REPO_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -42,16 +62,40 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: cannot be read: {exc}") from None
 
 
+def _short(value: Any, limit: int = 80) -> str:
+    """repr of a value, cut to `limit` characters (a fuzzed or pasted value can be huge)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 20] + f"... ({len(text)} characters)"
+
+
+def _label(name: Any) -> str:
+    """A key as typed when it is a short printable string, else its (cut) repr: one line."""
+    if isinstance(name, str) and name.isprintable() and 0 < len(name) <= 60 and name.strip() == name:
+        return name
+    return _short(name)
+
+
 def _check(where: str, rule: Rule, value: Any) -> Any:
     """Validate one value against its rule; return it in canonical Python type."""
 
     def fail() -> ConfigError:
-        return ConfigError(f"{where} = {value!r}: expected {rule.expected()}")
+        msg = f"{where} = {_short(value)}: expected {rule.expected()}"
+        if rule.unit:
+            msg += f" {rule.unit}"
+        numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if rule.typical and numeric and value > UNIT_FACTOR * rule.typical[1]:  # exact for big ints
+            hint = _UNIT_HINTS.get((rule.unit, "above"))
+            if hint:
+                msg += f" (a value in {hint}?)"
+        return ConfigError(msg)
 
     def number(v: Any) -> float:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise fail()
-        v = float(v)
+        try:
+            v = float(v)
+        except OverflowError:  # an integer beyond the float range
+            raise fail() from None
         if not math.isfinite(v):
             raise fail()
         if rule.low is not None and (v < rule.low or (rule.low_open and v == rule.low)):
@@ -61,7 +105,9 @@ def _check(where: str, rule: Rule, value: Any) -> Any:
         return v
 
     if rule.kind == "float":
-        return number(value)
+        v = number(value)
+        _check_magnitude(where, rule, v)
+        return v
     if rule.kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise fail()
@@ -82,14 +128,49 @@ def _check(where: str, rule: Rule, value: Any) -> Any:
     raise AssertionError(rule.kind)
 
 
-def from_dict(raw: Mapping[str, Any], source: str = "config") -> Params:
-    """Build `Params` from a nested mapping, rejecting unknown, missing and invalid values."""
+def _check_magnitude(where: str, rule: Rule, v: float) -> None:
+    """Warn for a value outside its typical range; refuse one `UNIT_FACTOR` times outside."""
+    if rule.typical is None or v == 0.0:  # 0 is "off" where the hard bounds allow it
+        return
+    lo, hi = rule.typical
+    unit = rule.unit
+    if lo <= v <= hi:
+        return
+    side, factor = ("below", lo / v) if v < lo else ("above", v / hi)
+    if factor > UNIT_FACTOR:
+        hint = _UNIT_HINTS.get((unit, side))
+        raise ConfigError(
+            f"{where} = {v!r}: expected a value in {unit} within {UNIT_FACTOR:g}x of the typical range "
+            f"{lo:g} to {hi:g} {unit}; it is {factor:.3g}x {side} it, probably a unit error"
+            + (f" (a value in {hint}?)" if hint else "")
+        )
+    warnings.warn(
+        f"{where} = {v!r} is outside the typical range {lo:g} to {hi:g} {unit} "
+        f"({factor:.3g}x {side}); accepted, but check the unit",
+        ConfigWarning,
+        stacklevel=4,
+    )
+
+
+def check_value(where: str, section: str, name: str, value: Any) -> Any:
+    """Validate one value of `section.name` (e.g. a CLI flag); `where` starts the message."""
+    return _check(where, rule_of(section, name), value)
+
+
+def from_dict(
+    raw: Mapping[str, Any], source: str = "config", origins: Mapping[str, str] | None = None
+) -> Params:
+    """Build `Params` from a nested mapping, rejecting unknown, missing and invalid values.
+
+    `origins` maps ``"section.name"`` to where that value came from (e.g. ``"--set"``) when it
+    did not come from `source`; messages then name it instead of `source`."""
+    origins = origins or {}
     if not isinstance(raw, Mapping):
         raise ConfigError(f"{source}: expected a table of sections")
     for sec in raw:
         if sec not in SECTIONS:
             raise ConfigError(
-                f"{source}: unknown section [{sec}]; expected one of {', '.join(SECTIONS)}"
+                f"{source}: unknown section [{_label(sec)}]; expected one of {', '.join(SECTIONS)}"
             )
     sections = {}
     for sec, cls in SECTIONS.items():
@@ -97,18 +178,19 @@ def from_dict(raw: Mapping[str, Any], source: str = "config") -> Params:
         if table is None:
             raise ConfigError(f"{source}: missing section [{sec}]")
         if not isinstance(table, Mapping):
-            raise ConfigError(f"{source}: [{sec}] must be a table, got {table!r}")
+            raise ConfigError(f"{source}: [{sec}] must be a table, got {_short(table)}")
         names = field_names(sec)
         for key in table:
             if key not in names:
                 raise ConfigError(
-                    f"{source}: unknown key {sec}.{key}; expected one of {', '.join(names)}"
+                    f"{source}: unknown key {sec}.{_label(key)}; expected one of {', '.join(names)}"
                 )
         values = {}
         for name in names:
             if name not in table:
                 raise ConfigError(f"{source}: missing key {sec}.{name}")
-            values[name] = _check(f"{source}: {sec}.{name}", rule_of(sec, name), table[name])
+            where = origins.get(f"{sec}.{name}", source)
+            values[name] = _check(f"{where}: {sec}.{name}", rule_of(sec, name), table[name])
         sections[sec] = cls(**values)
     params = Params(**sections)
     _check_consistency(params, source)
@@ -139,6 +221,18 @@ def _check_consistency(p: Params, source: str) -> None:
             f"{source}: motor.peak_torque_Nm = {p.motor.peak_torque_Nm!r}: expected at least "
             f"motor.rated_torque_Nm = {p.motor.rated_torque_Nm!r}"
         )
+    n_saved = math.floor((s.duration_s - s.transient_s) * s.save_rate_hz + 1e-9)
+    if n_saved < MIN_SAVED_SAMPLES:
+        raise ConfigError(
+            f"{source}: solver.duration_s - solver.transient_s = {s.duration_s - s.transient_s:g} s at "
+            f"solver.save_rate_hz = {s.save_rate_hz:g} gives {n_saved} output samples: expected at "
+            f"least {MIN_SAVED_SAMPLES} (lengthen the run or raise the save rate)"
+        )
+    if s.first_seed + s.seeds > 2**32:
+        raise ConfigError(
+            f"{source}: solver.first_seed + solver.seeds = {s.first_seed + s.seeds}: expected at most "
+            f"2**32 = {2**32} (road seeds are 32-bit)"
+        )
     if s.save_rate_hz * p.road.sample_interval_s > 1.0 + 1e-12:
         raise ConfigError(
             f"{source}: solver.save_rate_hz = {s.save_rate_hz!r}: expected at most the road "
@@ -149,11 +243,11 @@ def _check_consistency(p: Params, source: str) -> None:
 def parse_override(text: str) -> tuple[str, str, Any]:
     """``"section.name=value"`` -> (section, name, value); the value is parsed as TOML."""
     if "=" not in text:
-        raise ConfigError(f"--set {text!r}: expected section.name=value")
+        raise ConfigError(f"--set {_short(text)}: expected section.name=value")
     key, _, raw = text.partition("=")
     key = key.strip()
     if key.count(".") != 1:
-        raise ConfigError(f"--set {text!r}: expected section.name=value, e.g. screw.lead_m=0.01")
+        raise ConfigError(f"--set {_short(text)}: expected section.name=value, e.g. screw.lead_m=0.01")
     sec, name = key.split(".")
     raw = raw.strip()
     try:
@@ -169,16 +263,23 @@ def load_config(
     """Read a TOML config, apply ``--set`` overrides, validate, and return `Params`."""
     path = Path(path) if path is not None else default_config_path()
     raw = read_toml(path)
+    origins: dict[str, str] = {}
+    overrides = list(overrides)
     for text in overrides:
         sec, name, value = parse_override(text)
         if sec not in SECTIONS:
             raise ConfigError(
-                f"--set {text!r}: unknown section {sec!r}; expected one of {', '.join(SECTIONS)}"
+                f"--set {_short(text)}: unknown section {sec!r}; expected one of {', '.join(SECTIONS)}"
             )
         if name not in field_names(sec):
             raise ConfigError(
-                f"--set {text!r}: unknown key {sec}.{name}; "
+                f"--set {_short(text)}: unknown key {sec}.{_label(name)}; "
                 f"expected one of {', '.join(field_names(sec))}"
             )
-        raw.setdefault(sec, {})[name] = value
-    return from_dict(raw, source=str(path))
+        table = raw.setdefault(sec, {})
+        if not isinstance(table, dict):
+            raise ConfigError(f"{path}: [{sec}] must be a table, got {_short(table)}")
+        table[name] = value
+        origins[f"{sec}.{name}"] = "--set"
+    source = f"{path} (with --set)" if overrides else str(path)
+    return from_dict(raw, source=source, origins=origins)

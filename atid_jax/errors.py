@@ -5,7 +5,7 @@ See docs/errors.md for what to do about each.
 
 from __future__ import annotations
 
-__all__ = ["AtidError", "ConfigError", "SolverError", "DatasetError"]
+__all__ = ["AtidError", "ConfigError", "SolverError", "DatasetError", "ConfigWarning"]
 
 
 class AtidError(Exception):
@@ -22,3 +22,7 @@ class SolverError(AtidError, RuntimeError):
 
 class DatasetError(AtidError, ValueError):
     """A bench-test dataset (manifest or CSV) is malformed."""
+
+
+class ConfigWarning(UserWarning):
+    """A config value is accepted but outside the typical range of its field (check the unit)."""

@@ -44,8 +44,12 @@ class Rule:
     """How a config value is checked.
 
     kind: "float", "int", "str", "bool" or "float_list".
-    low/high: bounds; ``low_open``/``high_open`` make them strict.
+    low/high: hard bounds (sign and physical range); ``low_open``/``high_open`` make them strict.
     choices: allowed strings.
+    typical: (lo, hi), the range of a real quarter car / actuator, in `unit`. A nonzero value
+    outside it is accepted with a `ConfigWarning`, unless it is more than
+    `config.UNIT_FACTOR` (10) times outside, which is refused as a probable unit slip
+    (grams or tonnes for kg, mm for m, N/mm for N/m: a factor of 1000). docs/errors.md.
     """
 
     kind: str = "float"
@@ -54,6 +58,8 @@ class Rule:
     low_open: bool = False
     high_open: bool = False
     choices: tuple[str, ...] = ()
+    typical: tuple[float, float] | None = None
+    unit: str = ""
 
     def expected(self) -> str:
         """A human description of what the rule accepts."""
@@ -63,25 +69,26 @@ class Rule:
             return "true or false"
         noun = {"float": "a finite number", "int": "an integer",
                 "float_list": "a list of finite numbers"}[self.kind]
+        fmt = (lambda x: str(int(x))) if self.kind == "int" else (lambda x: f"{x:g}")
         parts = []
         if self.low is not None:
-            parts.append(("> " if self.low_open else ">= ") + f"{self.low:g}")
+            parts.append(("> " if self.low_open else ">= ") + fmt(self.low))
         if self.high is not None:
-            parts.append(("< " if self.high_open else "<= ") + f"{self.high:g}")
+            parts.append(("< " if self.high_open else "<= ") + fmt(self.high))
         return noun + (" " + " and ".join(parts) if parts else "")
 
 
-def _num(low=None, high=None, *, low_open=False, high_open=False, static=False):
-    rule = Rule("float", low, high, low_open, high_open)
+def _num(low=None, high=None, *, low_open=False, high_open=False, static=False, typical=None, unit=""):
+    rule = Rule("float", low, high, low_open, high_open, typical=typical, unit=unit)
     return eqx.field(static=static, metadata={"rule": rule})
 
 
-def positive():
-    return _num(0.0, low_open=True)
+def positive(high=None, **kw):
+    return _num(0.0, high, low_open=True, **kw)
 
 
-def nonneg():
-    return _num(0.0)
+def nonneg(high=None, **kw):
+    return _num(0.0, high, **kw)
 
 
 def _static(rule: Rule):
@@ -91,18 +98,18 @@ def _static(rule: Rule):
 class Vehicle(eqx.Module):
     """Quarter car (MODEL.md §1)."""
 
-    sprung_mass_kg: float = positive()
-    unsprung_mass_kg: float = positive()
-    spring_N_m: float = positive()
-    tire_stiffness_N_m: float = positive()
+    sprung_mass_kg: float = positive(typical=(50.0, 2000.0), unit="kg")
+    unsprung_mass_kg: float = positive(typical=(5.0, 500.0), unit="kg")
+    spring_N_m: float = positive(typical=(2e3, 1e6), unit="N/m")
+    tire_stiffness_N_m: float = positive(typical=(2e4, 5e6), unit="N/m")
 
 
 class TID(eqx.Module):
     """Tuned inerter damper branch: body -(k || c)- node -(inerter b)- wheel."""
 
-    tuned_spring_N_m: float = nonneg()
-    tuned_damping_Ns_m: float = nonneg()
-    inertance_kg: float = positive()
+    tuned_spring_N_m: float = nonneg(typical=(1e2, 1e6), unit="N/m")
+    tuned_damping_Ns_m: float = nonneg(typical=(10.0, 1e5), unit="N·s/m")
+    inertance_kg: float = positive(typical=(1.0, 1e4), unit="kg")
 
 
 class Control(eqx.Module):
@@ -114,14 +121,14 @@ class Control(eqx.Module):
 class Screw(eqx.Module):
     """Ball screw and screw-nut contact (MODEL.md §2.1-2.2)."""
 
-    lead_m: float = positive()
-    inertia_kgm2: float = nonneg()
-    static_friction_Nm: float = nonneg()
-    viscous_friction_Nms: float = nonneg()
-    clearance_m: float = nonneg()
-    axial_stiffness_N_m: float = positive()
+    lead_m: float = positive(0.1, typical=(1e-3, 0.05), unit="m")
+    inertia_kgm2: float = nonneg(typical=(1e-7, 1e-2), unit="kg·m²")
+    static_friction_Nm: float = nonneg(50.0)
+    viscous_friction_Nms: float = nonneg(10.0)
+    clearance_m: float = nonneg(0.01)
+    axial_stiffness_N_m: float = positive(typical=(1e6, 1e11), unit="N/m")
     axial_damping_Ns_m: float = nonneg()
-    node_mass_kg: float = positive()
+    node_mass_kg: float = positive(typical=(1e-3, 20.0), unit="kg")
 
     @property
     def transmission_rad_m(self):
@@ -132,11 +139,11 @@ class Screw(eqx.Module):
 class Motor(eqx.Module):
     """PMSM on the screw (MODEL.md §2.5)."""
 
-    rotor_inertia_kgm2: float = nonneg()
-    rated_torque_Nm: float = positive()
-    peak_torque_Nm: float = positive()
-    rated_speed_rpm: float = positive()
-    torque_constant_Nm_A: float = positive()
+    rotor_inertia_kgm2: float = nonneg(typical=(1e-7, 1e-2), unit="kg·m²")
+    rated_torque_Nm: float = positive(typical=(0.01, 100.0), unit="N·m")
+    peak_torque_Nm: float = positive(typical=(0.01, 300.0), unit="N·m")
+    rated_speed_rpm: float = positive(1e5, typical=(100.0, 3e4), unit="rpm")
+    torque_constant_Nm_A: float = positive(typical=(0.01, 10.0), unit="N·m/A")
     limits_enabled: bool = _static(Rule("bool"))
     routing: str = _static(Rule("str", choices=("parallel", "screw")))
 
@@ -148,29 +155,29 @@ class Motor(eqx.Module):
 class Gear(eqx.Module):
     """Planetary flywheel: ring fixed, carrier on the screw, N planets (MODEL.md §2.3)."""
 
-    ring_teeth: int = _static(Rule("int", 2))
-    planet_teeth: int = _static(Rule("int", 1))
+    ring_teeth: int = _static(Rule("int", 2, 1000))
+    planet_teeth: int = _static(Rule("int", 1, 1000))
     planet_count: int = _static(Rule("int", 1, 16))
-    module_m: float = positive()
+    module_m: float = positive(0.05, typical=(2e-4, 0.01), unit="m")
     pressure_angle_deg: float = _num(0.0, 45.0, low_open=True, high_open=True)
     planet_rotation_mass_kg: float = positive()
     planet_revolution_mass_kg: float = nonneg()
     carrier_rotation_mass_kg: float = nonneg()
-    static_friction_Nm: float = nonneg()
-    viscous_friction_Nms: float = nonneg()
-    backlash_m: float = nonneg()
+    static_friction_Nm: float = nonneg(10.0)
+    viscous_friction_Nms: float = nonneg(1.0)
+    backlash_m: float = nonneg(0.01)
     planet_backlash_m: tuple = eqx.field(
-        static=True, metadata={"rule": Rule("float_list", 0.0)}
+        static=True, metadata={"rule": Rule("float_list", 0.0, 0.01)}
     )
-    mesh_stiffness_N_m: float = positive()
-    mesh_damping_ratio: float = nonneg()
+    mesh_stiffness_N_m: float = positive(typical=(1e6, 1e11), unit="N/m")
+    mesh_damping_ratio: float = nonneg(2.0)
 
 
 class Road(eqx.Module):
     """ISO 8608 random road (MODEL.md §4)."""
 
     iso_class: str = _static(Rule("str", choices=tuple(ISO_8608_CLASSES)))
-    speed_kmh: float = positive()
+    speed_kmh: float = positive(300.0)
     reference_spatial_frequency_per_m: float = positive()
     low_cutoff_per_m: float = nonneg()
     sample_interval_s: float = _num(0.0, 0.01, low_open=True, static=True)
@@ -204,12 +211,12 @@ class Solver(eqx.Module):
     method: str = _static(Rule("str", choices=SOLVER_METHODS))
     rtol: float = _num(0.0, 1.0, low_open=True, high_open=True, static=True)
     atol: float = _num(0.0, 1.0, low_open=True, high_open=True, static=True)
-    max_steps: int = _static(Rule("int", 1))
-    duration_s: float = _num(0.0, low_open=True, static=True)
+    max_steps: int = _static(Rule("int", 1, 10**9))
+    duration_s: float = _num(0.0, 3600.0, low_open=True, static=True)
     transient_s: float = _num(0.0, static=True)
-    save_rate_hz: float = _num(0.0, low_open=True, static=True)
-    seeds: int = _static(Rule("int", 1))
-    first_seed: int = _static(Rule("int", 0))
+    save_rate_hz: float = _num(0.0, 1e5, low_open=True, static=True)
+    seeds: int = _static(Rule("int", 1, 10000))
+    first_seed: int = _static(Rule("int", 0, 2**32 - 1))  # seeds are uint32
 
 
 class Params(eqx.Module):

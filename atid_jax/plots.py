@@ -41,6 +41,8 @@ MODEL_NAMES = {
     "linear": "linear (ideal inerter)", "sf": "SF (single flywheel)", "pf": "PF (planetary flywheel)",
 }
 _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink")
+# line style and width per curve, so that curves lying on top of each other stay visible
+_STYLES = (("-", 2.4), ("--", 1.8), (":", 1.6), ("-.", 1.3), ("-", 1.0), ("--", 1.0), (":", 1.0))
 
 
 def _fmt(v: float) -> str:
@@ -102,10 +104,10 @@ def _suptitle(result, study=None) -> str:
             f"(transient {p.solver.transient_s:g} s), r = {p.control.r_kg:g} kg")
 
 
-def _band(ax, est: frf_mod.H1Estimate, key: str, color, label: str, ls="-") -> None:
+def _band(ax, est: frf_mod.H1Estimate, key: str, color, label: str, ls="-", lw=1.2) -> None:
     lower = np.maximum(est.lower[key], 0.0)  # a gain is >= 0: clip the symmetric band for display
-    ax.fill_between(est.f_hz, lower, est.upper[key], color=color, alpha=0.18, lw=0)
-    ax.plot(est.f_hz, est.gain[key], ls, color=color, lw=1.2, label=label)
+    ax.fill_between(est.f_hz, lower, est.upper[key], color=color, alpha=0.15, lw=0)
+    ax.plot(est.f_hz, est.gain[key], ls, color=color, lw=lw, label=label)
 
 
 def characteristics_figure(result, values=None, study=None, exact: bool = True) -> Figure:
@@ -131,8 +133,10 @@ def characteristics_figure(result, values=None, study=None, exact: bool = True) 
                 ax.plot(f_ex, ex[key], color="k", lw=0.9, label="linear, exact")
             for i, v in enumerate(values):
                 j = result.index_of(v)
+                ls, lw = _STYLES[i % len(_STYLES)]
                 _band(ax, result.frf.select(j), key, _COLORS[i % len(_COLORS)],
-                      f"{result.model.upper()}, {_sym(study, result.param)} = {_fmt(result.values[j])}")
+                      f"{result.model.upper()}, {_sym(study, result.param)} = {_fmt(result.values[j])}",
+                      ls=ls, lw=lw)
             name, ylab = GAIN_LABELS[key]
             ax.set_ylabel(ylab)
             ax.set_xlabel("frequency (Hz)")
@@ -187,8 +191,8 @@ def comparison_characteristics_figure(comp) -> Figure:
             ax = axes[i, col]
             ax.plot(f_ex, ex[key], color="k", lw=0.9, label="linear, exact")
             for k, m in enumerate(comp.models):
-                _band(ax, comp.frf[m].select(i), key, _COLORS[k], f"{MODEL_NAMES[m]} (H1)",
-                      ls="--" if m == "linear" else "-")
+                ls, lw = _STYLES[k % len(_STYLES)]
+                _band(ax, comp.frf[m].select(i), key, _COLORS[k], f"{MODEL_NAMES[m]} (H1)", ls=ls, lw=lw)
             name, ylab = GAIN_LABELS[key]
             ax.set_xscale("log")
             ax.set_xlim(*frf_mod.BAND_HZ)

@@ -157,8 +157,8 @@ class RoadNP:
     def __call__(self, t: float) -> tuple[float, float]:
         """(q, dq/dt) at time t."""
         n, q = self.n, self.q
-        x = min(max(t / self.dt, 0.0), n - 1.000001)
-        k = int(math.floor(x))
+        x = min(max(t / self.dt, 0.0), n - 1.0)
+        k = min(int(math.floor(x)), n - 2)
         s = x - k
         p0, p1, p2, p3 = q[max(k - 1, 0)], q[k], q[k + 1], q[min(k + 2, n - 1)]
         m1 = 0.5 * (p2 - p0)
@@ -192,6 +192,9 @@ class HybridSystem:
     kinds: tuple = ()
     switch_scales: tuple = ()  # per switch: scale of u (DZ) or (scale of v, scale of X) (FR)
     frozen_mode: dict = {}
+    # events are only looked for at step ends: a switching function that moves with time
+    # while the state rests (a stuck mass under a time-varying force) needs a bounded step
+    max_step: float = np.inf
 
     def evaluate(self, t: float, w: np.ndarray, mode: tuple) -> tuple[np.ndarray, list]:
         raise NotImplementedError
@@ -328,16 +331,20 @@ def integrate_hybrid(
     method: str = "Radau",
     rtol: float = 1e-9,
     atol=1e-12,
-    max_step: float = np.inf,
+    max_step: float | None = None,
     max_events: int = 10_000_000,
     t0: float = 0.0,
+    log_events: bool = False,
 ) -> HybridResult:
     """Integrate `system` from (t0, w0) to t_end, restarting at every mode change.
 
     Returns the state at `t_save` (ascending, within [t0, t_end]) and statistics: number of
-    segments, of mode changes per switch, right-hand-side evaluations and the wall time.
+    segments, of mode changes per switch, right-hand-side evaluations and the wall time; with
+    `log_events`, also ``stats["events"]``: (time, switch name, old mode, new mode) per event.
     """
     tic = time.perf_counter()
+    if max_step is None:
+        max_step = system.max_step
     t_save = np.asarray(t_save, dtype=np.float64)
     w = np.asarray(w0, dtype=np.float64).copy()
     t = float(t0)
@@ -349,6 +356,7 @@ def integrate_hybrid(
     idx = int(np.searchsorted(t_save, t, side="left"))
     n_seg = n_fev = n_jev = n_lu = n_fallback = 0
     switch_counts = [0] * len(system.kinds)
+    events: list = []
     stuck_at_same_t = 0
     while t < t_end:
         if n_seg > max_events:
@@ -395,7 +403,10 @@ def integrate_hybrid(
         if stuck_at_same_t > 100:
             raise RuntimeError(f"mode chattering without progress at t = {t:g} (mode {mode})")
         t = float(t_ev)
+        old_mode = mode
         mode, w = _transition(system, t, w_ev, mode, i, which)
+        if log_events:
+            events.append((t, system.names[i], old_mode, mode))
     stats = {
         "segments": n_seg,
         "mode_changes": {name: c for name, c, kind in zip(system.names, switch_counts, system.kinds,
@@ -406,6 +417,8 @@ def integrate_hybrid(
         "radau_fallbacks": n_fallback,
         "wall_s": time.perf_counter() - tic,
     }
+    if log_events:
+        stats["events"] = events
     return HybridResult(t_save, out_w, out_modes, stats)
 
 
@@ -471,6 +484,7 @@ class Suspension(HybridSystem):
             self.Tfpm, self.Tfpv = _f(ge.static_friction_Nm), _f(ge.viscous_friction_Nms)
             gaps = [float(g) for g in np.asarray(geom.backlash_m(p))]
             self.classes = [(g, gaps.count(g)) for g in sorted(set(gaps))]
+            self.planet_class = [sorted(set(gaps)).index(g) for g in gaps]  # class of planet i
             for j, (g, _) in enumerate(self.classes):
                 names += [f"mesh{j}", f"pin{j}"]
                 kinds += [DZ if g > 0 else None, FR if self.Tfpm > 0 else None]
@@ -498,11 +512,31 @@ class Suspension(HybridSystem):
         if self.model == "sf":
             return np.array(base)
         s, sd = self.R * self.G * y, self.R * self.G * yd
-        pp, pd = [], []
-        for j, (_, n) in enumerate(self.classes):
-            pp += [s - w[8 + j]] * n
-            pd += [sd - w[8 + self.M + j]] * n
+        pp = [s - w[8 + c] for c in self.planet_class]
+        pd = [sd - w[8 + self.M + c] for c in self.planet_class]
         return np.array(base + pp + pd)
+
+    def from_model_state(self, y) -> np.ndarray:
+        """Inverse of `to_model_state` (the planets of one class must be in equal states)."""
+        y = np.asarray(y, dtype=np.float64)
+        x_s, v_s, x_u, v_u, x_b, v_b, yy, yd = y[:8]
+        z, zd = x_b - x_u, v_b - v_u
+        w = [x_s, v_s, x_u, v_u, z, zd, z - yy, zd - yd]
+        if self.M:
+            n_pl = len(self.planet_class)
+            pp, pd = y[8 : 8 + n_pl], y[8 + n_pl : 8 + 2 * n_pl]
+            s, sd = self.R * self.G * yy, self.R * self.G * yd
+            e, ed = [], []
+            for c in range(self.M):
+                members = [i for i, ci in enumerate(self.planet_class) if ci == c]
+                if np.ptp(pp[members]) > 0 or np.ptp(pd[members]) > 0:
+                    raise ValueError("planets with equal backlash must start in equal states")
+                e.append(s - pp[members[0]])
+                ed.append(sd - pd[members[0]])
+            w += e + ed
+        if self.audit:
+            w += [0.0, 0.0]
+        return np.array(w)
 
     def project(self, w, mode):
         w = np.array(w, dtype=np.float64)
@@ -677,8 +711,11 @@ def simulate_exact(
     t_end = float(duration_s if duration_s is not None else p.solver.duration_s)
     system = Suspension(model, p, rnp, audit=audit)
     atol = (rtol if atol_scale is None else atol_scale) * system.state_scales()
+    from .suspension import initial_state
+
+    w0 = system.from_model_state(initial_state(model, p, rnp(0.0)[0]))
     res = integrate_hybrid(
-        system, np.zeros(system.n_state), t_end, t_save, method=method, rtol=rtol, atol=atol,
+        system, w0, t_end, t_save, method=method, rtol=rtol, atol=atol,
         max_step=rnp.dt if max_step is None else max_step,
     )
     outs, energy = [], []
@@ -726,6 +763,7 @@ class CoulombOscillator(HybridSystem):
         self.m, self.Fc, self.F0, self.W = float(mass), float(coulomb), float(amplitude), float(omega)
         self.kx, self.cx = float(stiffness), float(damping)
         self.switch_scales = ((max(abs(self.F0), self.Fc) / (self.m * self.W), self.Fc),)
+        self.max_step = 2.0 * math.pi / self.W / 50.0
 
     def evaluate(self, t, w, mode):
         x, v = w.tolist()

@@ -22,6 +22,7 @@ import numpy as np
 from jax import Array
 
 from . import road as road_mod
+from . import sharding
 from .errors import SolverError
 from .metrics import per_seed_metrics
 from .params import Params, Solver
@@ -115,36 +116,94 @@ def monte_carlo(model: str, p: Params, seeds: Array, exact: bool = False) -> Run
 
 
 def check(run: Run, model: str, p: Params, what: str = "") -> None:
-    """Raise `SolverError` if any solve failed or produced non-finite output."""
-    result = np.asarray(run.result)
-    bad_code = result != 0
-    finite = np.ones(result.shape, dtype=bool)
-    first_bad_t = []
-    ts = save_times(p.solver)
-    for ch in run.channels.values():
-        arr = np.asarray(ch)
-        ok = np.isfinite(arr)
-        finite &= ok.all(axis=-1)
-    if bad_code.any() or not finite.all():
-        idx = np.argwhere(bad_code | ~finite)[0]
-        arr = np.asarray(run.channels["body_acc_m_s2"])[tuple(idx)]
-        nonfinite = np.flatnonzero(~np.isfinite(arr))
-        t_fail = float(ts[nonfinite[0]]) if nonfinite.size else float("nan")
-        first_bad_t.append(t_fail)
-        reason = {
-            0: "non-finite state",
-            1: "max_steps reached (solver.max_steps = %d)" % p.solver.max_steps,
-        }.get(int(result[tuple(idx)]), f"diffrax result code {int(result[tuple(idx)])}")
-        from .params import as_dict
+    """Raise `SolverError` if any solve failed or produced non-finite output.
 
-        pars = as_dict(p)
-        key = {k: pars[k] for k in ("screw", "gear", "control")}
+    The one-line message names the model, the first failed solve's batch index (and how many
+    failed), the cause, where in simulated time it failed, the solver settings and the model's
+    parameters. With ``throw=False`` diffrax fills the save points that a failed solve never
+    reached with inf, so the failure is bracketed by the last finite output and the first
+    non-finite one ("between t = a and b s"). A solve that hit max_steps with a mean step under
+    1 us is reported as a step-size collapse (the state diverging, or a problem too stiff for
+    the method); a non-finite output of a solve that reports success is a non-finite state.
+    """
+    causes = {  # diffrax 0.7 RESULTS codes
+        2: "singular linear system in the implicit solver",
+        3: "breakdown of an iterative linear solve",
+        4: "stagnation of an iterative linear solve",
+        5: "ill-conditioned linear system in the implicit solver",
+        6: "non-finite input to the implicit solver's linear solve (non-finite state)",
+        7: "the implicit solver's Newton iteration did not converge",
+        8: "the implicit solver's Newton iteration diverged",
+        9: "non-finite values during the solve (non-finite state)",
+        10: "minimum step size reached (step-size collapse)",
+        11: "a terminating event occurred",
+        12: "maximum number of rejected steps reached",
+        13: "internal diffrax error",
+    }
+    collapse_step_s = 1e-6
+    s = p.solver
+    result = np.asarray(run.result)
+    steps = np.broadcast_to(np.asarray(run.num_steps), result.shape)
+    ts = save_times(s)
+    n = ts.size
+    if n == 0:
         raise SolverError(
-            f"solve failed for model {model!r}{' ' + what if what else ''} at batch index "
-            f"{idx.tolist()}: {reason}, first bad output near t = {t_fail:.4g} s "
-            f"(of {p.solver.duration_s:g} s); parameters: {key}. Try a tighter or different "
-            f"solver (solver.method), larger solver.max_steps, or check the parameter values."
+            f"model {model!r}{' ' + what if what else ''}: no output samples after the transient "
+            f"(solver.duration_s = {s.duration_s:g}, solver.transient_s = {s.transient_s:g}, "
+            f"solver.save_rate_hz = {s.save_rate_hz:g}); no metric is defined"
         )
+    # per solve: index of the first non-finite output sample over every channel (n: none)
+    first_bad = np.full(result.shape, n, dtype=np.int64)
+    bad_channel = {}
+    for name, ch in run.channels.items():
+        arr = np.asarray(ch).reshape(result.shape + (-1, n))
+        bad_t = ~np.isfinite(arr).all(axis=-2)  # (batch..., n)
+        k = np.where(bad_t.any(axis=-1), bad_t.argmax(axis=-1), n)
+        for i in zip(*np.nonzero(k < first_bad), strict=True):
+            bad_channel[i] = name
+        first_bad = np.minimum(first_bad, k)
+    failed = (result != 0) | (first_bad < n)
+    if not failed.any():
+        return
+    idx = tuple(int(i) for i in np.argwhere(failed)[0])
+    code, k, n_steps = int(result[idx]), int(first_bad[idx]), int(steps[idx])
+    # the failure lies between the last finite output and the first non-finite one
+    t_lo = float(ts[k - 1]) if k > 0 else 0.0
+    t_hi = float(ts[k]) if k < n else float(s.duration_s)
+    where = f"between t = {t_lo:.6g} s and t = {t_hi:.6g} s (of {s.duration_s:g} s)"
+    if code == 0:
+        ch = bad_channel.get(idx, "?")
+        value = float(np.asarray(run.channels[ch])[idx].reshape(-1, n)[:, k][0]) if ch != "?" else math.nan
+        reason = (f"non-finite state: output {ch} = {value} at t = {t_hi:.6g} s "
+                  f"(last finite output at t = {t_lo:.6g} s)")
+    elif code == 1:
+        mean_step = t_hi / max(n_steps, 1)
+        reason = f"max_steps reached (solver.max_steps = {s.max_steps}) {where}"
+        if mean_step < collapse_step_s:
+            reason += (f"; the step size collapsed (mean step <= {mean_step:.2g} s): the state is "
+                       f"diverging or the problem is too stiff for solver.method = {s.method!r}")
+    else:
+        reason = f"{causes.get(code, f'diffrax result code {code}')} {where}"
+    from .params import as_dict
+
+    pars = as_dict(p)
+    sections = {"linear": ("vehicle", "tid", "control"),
+                "sf": ("vehicle", "tid", "control", "screw", "motor")}.get(
+        model, ("vehicle", "tid", "control", "screw", "motor", "gear"))
+    lead = result.shape[0] if result.ndim > 1 else None  # a swept leaf is batched on axis 0
+
+    def value_at(v):
+        return v[idx[0]] if isinstance(v, list) and lead is not None and len(v) == lead else v
+
+    values = ", ".join(f"{sec}.{k_}={value_at(v)!r}" for sec in sections for k_, v in pars[sec].items())
+    n_failed = int(failed.sum())
+    raise SolverError(
+        f"solve failed for model {model!r}{' ' + what if what else ''} at batch index {list(idx)} "
+        f"({n_failed} of {failed.size} solves failed): {reason}, after {n_steps} steps; solver: "
+        f"method={s.method!r}, rtol={s.rtol:g}, atol={s.atol:g}, max_steps={s.max_steps}; "
+        f"parameters: {values}. Try a larger solver.max_steps, an implicit solver.method "
+        f"(kvaerno5) or tighter tolerances, or check the parameter values."
+    )
 
 
 class MonteCarloResult(NamedTuple):
@@ -160,28 +219,49 @@ _COMPILED: dict = {}
 
 def _compiled_monte_carlo(model: str, p: Params, seeds: Array, exact: bool):
     """AOT-compiled `monte_carlo`, cached on everything that shapes the program (model,
-    static config, leaf shapes and dtypes), so parameter values never trigger a recompile."""
+    static config, leaf shapes and dtypes, the devices the seeds are split over), so
+    parameter values never trigger a recompile.
+
+    On one device this is `monte_carlo` itself. On several (`atid_jax.sharding`), `seeds` are
+    this process's block, already split over its devices; XLA partitions the vmap so that each
+    device solves its own seeds."""
     leaves, treedef = jax.tree_util.tree_flatten(p)
+    multi = sharding.device_count() > 1
+    devices = sharding.mesh_key() if multi else None
     key = (model, treedef, tuple(jnp.shape(x) for x in leaves),
-           tuple(jnp.result_type(x) for x in leaves), seeds.shape, exact)
+           tuple(jnp.result_type(x) for x in leaves), seeds.shape, exact, devices)
     if key not in _COMPILED:
         t0 = time.perf_counter()
-        compiled = monte_carlo.lower(model, p, seeds, exact).compile()
+        if multi:
+            per_device = sharding.shard_over_batch(
+                lambda q, sd: monte_carlo(model, q, sd, exact), batched_argnums=(1,)
+            )
+            compiled = jax.jit(per_device).lower(p, seeds).compile()
+        else:
+            compiled = monte_carlo.lower(model, p, seeds, exact).compile()
         _COMPILED[key] = (compiled, time.perf_counter() - t0)
         return compiled, _COMPILED[key][1]
     return _COMPILED[key][0], 0.0
 
 
 def run_monte_carlo(model: str, p: Params, seeds=None, exact: bool = False) -> MonteCarloResult:
-    """Compile (timed; 0 when reused), run (timed), check health, compute per-seed metrics."""
+    """Compile (timed; 0 when reused), run (timed), check health, compute per-seed metrics.
+
+    The seeds are split across every device (`atid_jax.sharding.prepare_batch`: padded to a
+    multiple of the device count with copies of the last seed, one block per process, split
+    over its devices; gathered and trimmed back by `finish_batch`, so every process gets every
+    seed). Per-seed results are bit-for-bit those of one device; on one device nothing is
+    padded or moved."""
     if seeds is None:
         seeds = np.arange(p.solver.first_seed, p.solver.first_seed + p.solver.seeds)
-    seeds = jnp.asarray(seeds, dtype=jnp.uint32)
-    compiled, compile_s = _compiled_monte_carlo(model, p, seeds, exact)
+    seeds_host = np.asarray(seeds).astype(np.uint32)
+    local_seeds, n_seeds = sharding.prepare_batch(jnp.asarray(seeds_host, dtype=jnp.uint32))
+    compiled, compile_s = _compiled_monte_carlo(model, p, local_seeds, exact)
     t1 = time.perf_counter()
-    run = compiled(p, seeds)  # static model and exact are baked into the executable
+    run = compiled(p, local_seeds)  # static model and exact are baked into the executable
     jax.block_until_ready(run)
     t2 = time.perf_counter()
+    run = sharding.finish_batch(run, n_seeds)
     check(run, model, p)
     m = {k: np.asarray(v) for k, v in per_seed_metrics(run.channels).items()}
-    return MonteCarloResult(m, run, np.asarray(seeds), compile_s, t2 - t1)
+    return MonteCarloResult(m, run, seeds_host, compile_s, t2 - t1)

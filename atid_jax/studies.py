@@ -40,6 +40,7 @@ import numpy as np
 
 from . import frf as frf_mod
 from . import metrics as metrics_mod
+from .config import check_value
 from .errors import ConfigError, SolverError
 from .params import SECTIONS, Params, as_dict, field_names, rule_of
 from .simulate import Run, check, roads_for_seeds, solve
@@ -118,14 +119,9 @@ def parse_values(param: str, values: str | Sequence[float]) -> np.ndarray:
         out = [float(v) for v in values]
     if not out:
         raise ConfigError(f"--values for {param}: expected at least one value")
-    for v in out:
-        bad = not math.isfinite(v)
-        if rule.low is not None:
-            bad |= v < rule.low or (rule.low_open and v == rule.low)
-        if rule.high is not None:
-            bad |= v > rule.high or (rule.high_open and v == rule.high)
-        if bad:
-            raise ConfigError(f"--values: {param} = {v!r}: expected {rule.expected()}")
+    # the config's own check: hard bounds, and the typical range of the field (a value far
+    # outside it is refused as a probable unit slip; one just outside it warns)
+    out = [check_value(f"--values: {param}", sec, name, v) for v in out]
     return np.asarray(out, dtype=np.float64)
 
 

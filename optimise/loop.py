@@ -49,9 +49,9 @@ def make_optimiser(spec: OptimiserSpec, iterations: int) -> optax.GradientTransf
     steps = max(iterations - 1, 1)
     lr = optax.exponential_decay(spec.learning_rate, steps, spec.final_learning_rate / spec.learning_rate)
     if spec.method == "adam":
-        return optax.adam(lr, b1=spec.beta1, b2=spec.beta2)
+        return optax.adam(lr, b1=spec.beta1, b2=spec.beta2, eps=spec.eps)
     if spec.method == "adabelief":
-        return optax.adabelief(lr, b1=spec.beta1, b2=spec.beta2)
+        return optax.adabelief(lr, b1=spec.beta1, b2=spec.beta2, eps=spec.eps)
     return optax.sgd(lr, momentum=spec.beta1 or None)
 
 

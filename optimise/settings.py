@@ -139,7 +139,8 @@ class OptimiserSpec:
     method: str  # optax optimiser name
     learning_rate: float  # in normalised coordinates (fraction of each box per step)
     beta1: float  # first-moment decay (momentum)
-    beta2: float
+    beta2: float  # second-moment decay
+    eps: float  # Adam's epsilon, in units of the normalised gradient: |dL/du| << eps gives no step
     final_learning_rate: float  # exponential decay to this value at the last iteration
     iterations: int
     checkpoint_every: int
@@ -424,7 +425,7 @@ def _preload(src, t) -> Preload:
 def _optimiser(src, t) -> OptimiserSpec:
     w = "optimiser"
     _keys(src, t, w, {"method", "learning_rate", "final_learning_rate", "iterations", "checkpoint_every",
-                      "max_refusals", "beta1", "beta2"})
+                      "max_refusals", "beta1", "beta2", "eps"})
     method = t.get("method", "adam")
     if method not in ("adam", "adabelief", "sgd"):
         raise _fail(src, w + ".method", method, "'adam', 'adabelief' or 'sgd'")
@@ -433,7 +434,8 @@ def _optimiser(src, t) -> OptimiserSpec:
         method,
         lr,
         _num(src, w + ".beta1", t.get("beta1", 0.5), 0.0, 0.999),
-        _num(src, w + ".beta2", t.get("beta2", 0.9), 0.0, 0.9999),
+        _num(src, w + ".beta2", t.get("beta2", 0.8), 0.0, 0.9999),
+        _num(src, w + ".eps", t.get("eps", 1e-3), 0.0, low_open=True),
         _num(src, w + ".final_learning_rate", t.get("final_learning_rate", lr), 0.0, lr, low_open=True),
         _num(src, w + ".iterations", t.get("iterations", 30), 1, integer=True),
         _num(src, w + ".checkpoint_every", t.get("checkpoint_every", 2), 1, integer=True),

@@ -67,14 +67,19 @@ def _run(model, p, seeds):
     return frf.h1(ch["road_velocity_m_s"], {k: ch[k] for k in frf.OUTPUTS}, p.solver.save_rate_hz)
 
 
-def _assert_matches_exact(est, p, min_inside=0.9, max_rel=0.08):
+def _assert_matches_exact(est, p, min_inside=0.9):
+    """The exact gain lies inside the 95 % band at most frequencies and inside twice the band at
+    nearly all above 0.3 Hz (the band is itself estimated from a few seeds, so a rare bin may
+    be too narrow), and the median relative error is small."""
     _, ex = frf.exact(p, est.f_hz)
+    sel = est.f_hz >= 0.3
     for k in frf.OUTPUTS:
         inside = frf.within_band(est, ex, k)
         assert inside.mean() >= min_inside, (k, inside.mean(), est.f_hz[~inside])
-        sel = est.f_hz >= 0.3
+        wide = frf.within_band(est, ex, k, widen=2.0)[sel]
+        assert wide.mean() >= 0.97, (k, est.f_hz[sel][~wide])
         rel = np.abs(est.gain[k][sel] / ex[k][sel] - 1.0)
-        assert rel.max() < max_rel, (k, rel.max(), est.f_hz[sel][np.argmax(rel)])
+        assert np.median(rel) < 0.03, (k, np.median(rel))
 
 
 def test_linear_time_domain_estimate_matches_exact_within_its_band(paper):

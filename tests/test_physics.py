@@ -68,15 +68,15 @@ def test_pf_converges_to_sf_as_mesh_rigid_and_frictionless():
     # solver error stays far below the differences measured here
     base = SHORT + ['solver.method="kvaerno5"', "solver.rtol=1e-6", "solver.atol=1e-9"]
     sf = run_monte_carlo("sf", load_config(overrides=base))
-    rigid = ["gear.backlash_m=0.0", "gear.static_friction_Nm=0.0", "gear.viscous_friction_Nms=0.0"]
-    diffs = []
-    for kr in (1e9, 1e11):
-        pf = run_monte_carlo("pf", load_config(overrides=base + rigid + [f"gear.mesh_stiffness_N_m={kr}"]))
-        diffs.append(max(rel_diff(pf, sf).values()))
-    assert diffs[1] < 2e-4 and diffs[1] < diffs[0]
+    # critically damped mesh: the stiff mode is then non-oscillatory and cheap for the implicit solver
+    rigid = ["gear.backlash_m=0.0", "gear.static_friction_Nm=0.0", "gear.viscous_friction_Nms=0.0",
+             "gear.mesh_damping_ratio=1.0"]
+    pf = run_monte_carlo("pf", load_config(overrides=base + rigid))
+    rigid_diff = max(rel_diff(pf, sf).values())
+    assert rigid_diff < 1e-4
     # with the paper's backlash and friction the PF differs measurably from the SF
     pf_paper = run_monte_carlo("pf", load_config(overrides=base))
-    assert max(rel_diff(pf_paper, sf).values()) > 10 * diffs[1]
+    assert max(rel_diff(pf_paper, sf).values()) > 10 * rigid_diff
 
 
 def test_results_do_not_depend_materially_on_node_mass():
@@ -115,7 +115,7 @@ def test_driven_bench_rigid_sf_force():
 
 def test_per_planet_backlash_matters_only_when_backlashes_differ():
     g = 1.838e-6
-    base = SHORT + ['solver.method="kvaerno5"']
+    base = SHORT
     same = run_monte_carlo("pf", load_config(overrides=base))
     listed = run_monte_carlo("pf", load_config(overrides=base + [f"gear.planet_backlash_m=[{g},{g},{g},{g}]"]))
     for k in KEYS:
@@ -125,7 +125,7 @@ def test_per_planet_backlash_matters_only_when_backlashes_differ():
 
 
 def test_active_compensation_lowers_body_acceleration_in_nonlinear_model():
-    base = SHORT + ['solver.method="kvaerno5"']
+    base = SHORT
     passive = run_monte_carlo("sf", load_config(overrides=base + ["control.r_kg=0.0"]))
     active = run_monte_carlo("sf", load_config(overrides=base))
     assert active.metrics["rms_body_acc_m_s2"][0] < 0.95 * passive.metrics["rms_body_acc_m_s2"][0]

@@ -141,6 +141,16 @@ def test_sf_sweep_with_zero_values_and_the_range_extremes(small):
     assert js["param"] == "screw.clearance_m" and len(js["characteristics"]["model"]) == 2
 
 
+def test_a_parameter_the_reference_depends_on_is_swept_in_both(small):
+    """control.r_kg (study 1's parameter): the linear reference is swept alongside, same program."""
+    n_compiled = len(studies._COMPILED)
+    res = studies.sweep("sf", small, "control.r_kg", [0.0, 300.0], seeds=2)
+    assert len(studies._COMPILED) == n_compiled or n_compiled == 0
+    ref = res.reference_metrics["rms_body_acc_m_s2"]
+    assert ref.shape == (2, 2) and np.all(ref[1] < ref[0])  # r > 0 lowers the body acceleration
+    assert np.all(res.metrics["rms_power_W"][0] == 0.0) and np.all(res.metrics["rms_power_W"][1] > 0.0)
+
+
 def test_pf_gear_extremes_complete(small):
     """Backlash 0 and 2 mm, gear friction 0 and its maximum: PF / SF ratios are finite."""
     for param, values in (("gear.backlash_m", [0.0, 2e-3]), ("gear.static_friction_Nm", [0.0, 8e-3]),
@@ -173,6 +183,29 @@ def test_sweep_command_json_and_out(tmp_path, capsys):
     csv = (out / "sweep_sf_screw_viscous_friction_Nms.csv").read_text().splitlines()
     assert len(csv) == 3 and csv[0].startswith("screw.viscous_friction_Nms,ratio_rms_body_acc_m_s2")
     assert not list(out.glob("*.tmp"))
+
+
+def test_report_command_writes_text_that_matches_its_results(tmp_path, capsys):
+    """A small report: REPORT.md, figures, JSON; the numbers in the text are the results'."""
+    rc = main(["report", "--out", str(tmp_path), "--studies", "comparison,screw_clearance",
+               "--no-assumptions", "--no-solver-check", *CLI_SMALL])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    text = (tmp_path / "REPORT.md").read_text()
+    results = json.loads((tmp_path / "figures" / "report_results.json").read_text())
+    for name in ("study1_characteristics.png", "study1_measures.png", "study4_screw_clearance_ratio.png",
+                 "study4_screw_clearance_characteristics.png", "study4_screw_clearance.csv"):
+        assert (tmp_path / "figures" / name).exists(), name
+        assert f"figures/{name}" in text or name.endswith(".csv")
+    assert "## Study 1" in text and "## Study 4" in text and "## Which nonlinearity dominates" in text
+    study = results["screw_clearance"]
+    assert study["values"][-1] == 1e-3
+    # the table row of the largest clearance carries the ratio of the results
+    ratio = study["ratio"]["rms_body_acc_m_s2"][-1]
+    lo, hi = study["ratio_ci95"]["rms_body_acc_m_s2"][-1]
+    assert f"| 0.001 | {ratio:.3f} [{lo:.3f}, {hi:.3f}]" in text
+    assert results["settings"]["seeds"] == 2 and results["settings"]["transient_s"] == 1.0
+    assert "2 road seeds per value" in text
 
 
 @pytest.mark.parametrize(

@@ -4,19 +4,40 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
+import sys
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Any
 
-from ..config import default_config_path, load_config
-from ..errors import ConfigError
+from ..config import check_value, default_config_path, load_config
+from ..errors import ConfigError, ConfigWarning
 from ..params import Params
 from ..suspension import MODELS
 
 
+def one_line_errors(p: argparse.ArgumentParser) -> None:
+    """Make `p` report a bad argument as a `ConfigError` (one line, exit 2 via the CLI) instead
+    of argparse's usage block: unknown options, invalid choices, values of the wrong type."""
+
+    def error(message: str):
+        raise ConfigError(f"{p.prog}: {message} (see {p.prog} --help)")
+
+    parse_known = p.parse_known_args
+
+    def parse_known_args(args=None, namespace=None):
+        ns, extras = parse_known(args, namespace)
+        if extras:  # the subcommand is last on the line: anything it leaves is unknown
+            error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns, extras
+
+    p.error = error
+    p.parse_known_args = parse_known_args
+
+
 def add_config_args(p: argparse.ArgumentParser) -> None:
+    one_line_errors(p)
     p.add_argument("--config", default=None, help="TOML config (default: configs/paper.toml)")
     p.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="SECTION.NAME=VALUE",
@@ -28,7 +49,8 @@ def add_run_args(p: argparse.ArgumentParser, models=MODELS) -> None:
     p.add_argument("--model", default="linear", choices=models, help="actuator model (default: linear)")
     p.add_argument("--r", type=float, default=None, help="compensation coefficient r, kg (control.r_kg)")
     p.add_argument("--seeds", type=int, default=None, help="number of road seeds (solver.seeds)")
-    p.add_argument("--duration", type=float, default=None, help="simulated seconds per seed (solver.duration_s)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="simulated seconds per seed (solver.duration_s)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
 
 
@@ -40,20 +62,36 @@ def positive_int(name: str, value) -> int:
     return value
 
 
+# dedicated flags -> the config field they set
+_FLAGS = (("r", "--r", "control", "r_kg"), ("seeds", "--seeds", "solver", "seeds"),
+          ("duration", "--duration", "solver", "duration_s"))
+
+
 def params_from_args(args: argparse.Namespace) -> Params:
-    """Config file + --set + the dedicated flags (flags win), validated."""
+    """Config file + --set + the dedicated flags (flags win), validated.
+
+    A flag's value is checked against its field's rule first, so a refusal names the flag
+    (``--seeds = 0: expected an integer >= 1 ...``). Values accepted with a `ConfigWarning`
+    (outside the typical range) are reported as one ``warning:`` line each on stderr."""
     overrides = list(args.overrides)
-    if getattr(args, "r", None) is not None:
-        overrides.append(f"control.r_kg={args.r!r}")
-    if getattr(args, "seeds", None) is not None:
-        positive_int("--seeds", args.seeds)
-        overrides.append(f"solver.seeds={args.seeds}")
-    if getattr(args, "duration", None) is not None:
-        if not (math.isfinite(args.duration) and args.duration > 0):
-            raise ConfigError(f"--duration = {args.duration}: expected a positive number of seconds")
-        overrides.append(f"solver.duration_s={args.duration!r}")
+    for attr, flag, sec, name in _FLAGS:
+        value = getattr(args, attr, None)
+        if value is not None:
+            try:
+                value = check_value(flag, sec, name, value)
+            except ConfigError as exc:
+                raise ConfigError(f"{exc} (the flag sets {sec}.{name})") from None
+            overrides.append(f"{sec}.{name}={value!r}")
     path = args.config if args.config is not None else default_config_path()
-    return load_config(path, overrides)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ConfigWarning)
+        params = load_config(path, overrides)
+    for w in caught:
+        if issubclass(w.category, ConfigWarning):
+            print(f"warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return params
 
 
 def write_json_atomic(path: str | Path, obj: Any) -> None:

@@ -53,12 +53,35 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 # --------------------------------------------------------------------------- settings
+_KEYS = {
+    "report": {"config", "seeds", "duration_s", "transient_s", "segment_s", "chunk", "workers", "set",
+               "studies"},
+    "assumptions": {"seeds", "sf", "pf"},
+    "solver_check": {"seeds", "duration_s", "transient_s", "reference_method", "models"},
+}
+
+
+def _check_keys(path: Path, raw: dict) -> None:
+    """Unknown tables or keys of the report config are refused, naming them."""
+    for sec, table in raw.items():
+        if sec not in _KEYS:
+            raise ConfigError(f"{path}: unknown section [{sec}]; expected one of {', '.join(_KEYS)}")
+        if not isinstance(table, dict):
+            raise ConfigError(f"{path}: [{sec}] must be a table")
+        for key in table:
+            if key not in _KEYS[sec]:
+                raise ConfigError(
+                    f"{path}: unknown key {sec}.{key}; expected one of {', '.join(sorted(_KEYS[sec]))}"
+                )
+
+
 class Settings:
     """The report's sizes: configs/report.toml, then --scale and the flags."""
 
     def __init__(self, args: argparse.Namespace):
         path = Path(args.report_config) if args.report_config else default_config_path("report.toml")
         raw = read_toml(path)
+        _check_keys(path, raw)
         self.path = path
         rep = raw.get("report", {})
         self.raw = raw
@@ -79,11 +102,13 @@ class Settings:
             raise ConfigError(
                 f"--duration = {self.duration_s}: expected more than the transient {self.transient_s} s"
             )
-        self.segment_s = min(float(rep.get("segment_s", 10.0)), self.duration_s - self.transient_s)
+        self.segment_cfg_s = float(rep.get("segment_s", 10.0))
+        self.segment_s = min(self.segment_cfg_s, self.duration_s - self.transient_s)
         self.chunk = int(rep.get("chunk", 2))
         self.workers = args.workers if args.workers is not None else int(rep.get("workers", 1))
         positive_int("--workers", self.workers)
-        self.overrides = list(rep.get("set", [])) + list(args.overrides)
+        self.overrides = list(rep.get("set", []))
+        self.user_overrides = list(args.overrides)  # --set: applied last, so they win
         from ..studies import STUDIES
 
         names = list(rep.get("studies", ["comparison", *STUDIES]))
@@ -113,6 +138,7 @@ class Settings:
             f"solver.transient_s={self.transient_s!r}",
             f"solver.seeds={self.seeds}",
             *extra,
+            *self.user_overrides,
         ]
         return load_config(self.config, ov)
 
@@ -465,7 +491,7 @@ def _solver_check(settings: Settings) -> tuple[list[str], dict]:
     chk = settings.solver_check
     lines = ["## Solver cross-check", ""]
     facts = {}
-    base = [*settings.overrides, f"solver.seeds={int(chk.get('seeds', 1))}",
+    base = [*settings.overrides, *settings.user_overrides, f"solver.seeds={int(chk.get('seeds', 1))}",
             f"solver.duration_s={float(chk.get('duration_s', 2.0))!r}",
             f"solver.transient_s={float(chk.get('transient_s', 0.5))!r}"]
     from ..config import load_config
@@ -512,12 +538,16 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--out {out}: exists and is not a folder")
     fig_dir = out / "figures"
     p = settings.params()
+    # --set may have changed the run length: the sizes reported are those of the runs
+    settings.duration_s, settings.transient_s = p.solver.duration_s, p.solver.transient_s
+    settings.segment_s = min(settings.segment_cfg_s, p.solver.duration_s - p.solver.transient_s)
     kw = dict(chunk=settings.chunk, workers=settings.workers, progress=settings.progress,
               raise_on_failure=False, segment_s=settings.segment_s)
     body: list[str] = []
     results_json: dict = {"settings": {
         "seeds": settings.seeds, "duration_s": settings.duration_s, "transient_s": settings.transient_s,
-        "segment_s": settings.segment_s, "overrides": settings.overrides, "config": settings.config,
+        "segment_s": settings.segment_s, "overrides": settings.overrides + settings.user_overrides,
+        "config": settings.config,
         "report_config": str(settings.path), "scale": settings.scale,
     }}
     timings: dict[str, float] = {}

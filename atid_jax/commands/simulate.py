@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
+import math
 import time
 
 import numpy as np
 
 from .. import metrics as metrics_mod
-from ..errors import ConfigError
+from ..errors import ConfigError, SolverError
 from ..provenance import provenance
 from ._common import add_config_args, add_run_args, format_table, params_from_args
 
@@ -58,15 +60,44 @@ def _exact(params) -> dict:
             rel = abs(lyap[name] - freq[name]) / max(abs(lyap[name]), 1e-300)
             out[name] = {"mean": lyap[name], "frequency_domain": freq[name], "relative_difference": rel}
         else:
-            out[name] = {"mean": None, "note": "not defined for the exact stationary solution; use --method time"}
+            out[name] = {"mean": None,
+                         "note": "not defined for the exact stationary solution; use --method time"}
     out["timing"] = {"compile_s": 0.0, "run_s": t1 - t0}
     return out
 
 
-def _time_domain(model: str, params) -> dict:
+def _runtime_check_message(exc: Exception) -> str:
+    """The one meaningful line of a JAX runtime error (e.g. an equinox check inside diffrax)."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    for ln in lines:
+        if "RuntimeError:" in ln and "Traceback" not in ln:
+            return ln.split("RuntimeError:", 1)[1].strip()
+    return lines[0][:200] if lines else type(exc).__name__
+
+
+def _time_domain(model: str, params, debug: bool = False) -> dict:
+    import jax
+
     from ..simulate import run_monte_carlo
 
-    res = run_monte_carlo(model, params)
+    # a failed check inside the compiled solve is also logged, traceback and all, by JAX's
+    # callback machinery; the SolverError below says it in one line (--debug keeps the log)
+    log = logging.getLogger("jax._src.callback")
+    level = log.level
+    if not debug:
+        log.setLevel(logging.CRITICAL)
+    try:
+        res = run_monte_carlo(model, params)
+    except jax.errors.JaxRuntimeError as exc:  # a check inside the compiled solve, not a result code
+        s = params.solver
+        raise SolverError(
+            f"solve of model {model!r} aborted by a runtime check inside the solver: "
+            f"{_runtime_check_message(exc)} (solver.method = {s.method!r}, solver.duration_s = "
+            f"{s.duration_s:g}, solver.transient_s = {s.transient_s:g}, solver.save_rate_hz = "
+            f"{s.save_rate_hz:g}); --debug shows the traceback"
+        ) from exc
+    finally:
+        log.setLevel(level)
     out = {name: metrics_mod.estimate(res.metrics[name]).as_dict() for name in _REPORTED}
     steps = np.asarray(res.run.num_steps)
     out["timing"] = {"compile_s": res.compile_s, "run_s": res.run_s}
@@ -80,6 +111,17 @@ def _time_domain(model: str, params) -> dict:
     return out
 
 
+def _finite_or_none(obj):
+    """Replace every non-finite float by None (JSON has no NaN; e.g. the CI of a single seed)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_or_none(v) for v in obj]
+    return obj
+
+
 def run(args: argparse.Namespace) -> int:
     params = params_from_args(args)
     method = args.method or ("exact" if args.model == "linear" else "time")
@@ -88,11 +130,14 @@ def run(args: argparse.Namespace) -> int:
             f"--method exact with --model {args.model}: the exact solution exists only for "
             "--model linear; use --method time"
         )
-    result = _exact(params) if method == "exact" else _time_domain(args.model, params)
+    if method == "exact":
+        result = _exact(params)
+    else:
+        result = _time_domain(args.model, params, getattr(args, "debug", False))
     result = {"model": args.model, "method": method, "r_kg": params.control.r_kg, **result}
     result["provenance"] = provenance(params)
     if args.json:
-        print(json.dumps(result, indent=2))
+        print(json.dumps(_finite_or_none(result), indent=2, allow_nan=False))
         return 0
     print(f"model {args.model}, method {method}, r = {params.control.r_kg:g} kg")
     rows = []
@@ -102,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
             rows.append((name, "-", m.get("note", "")))
         elif "ci95" in m:
             lo, hi = m["ci95"]
-            rows.append((name, f"{m['mean']:.6g}", f"95% CI [{lo:.6g}, {hi:.6g}]"))
+            ci = f"95% CI [{lo:.6g}, {hi:.6g}]" if math.isfinite(lo) else "95% CI needs >= 2 seeds"
+            rows.append((name, f"{m['mean']:.6g}", ci))
         else:
             rows.append((name, f"{m['mean']:.8g}", f"freq.-domain rel. diff {m['relative_difference']:.1e}"))
     print(format_table(rows, ("metric", "value", "uncertainty")))

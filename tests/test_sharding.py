@@ -1,0 +1,109 @@
+"""Seed-axis sharding (atid_jax.sharding) gives bit-for-bit the one-device Monte-Carlo.
+
+The device count of the CPU backend is fixed when JAX starts (XLA_FLAGS
+--xla_force_host_platform_device_count), so the 4-device and the 1-device runs are separate
+subprocesses, started together. 6 seeds on 4 devices also exercises the padding (to 8) and the
+trimming back.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from atid_jax import sharding
+
+from .conftest import REPO
+
+WORKER = r"""
+import sys
+import numpy as np
+import jax
+import atid_jax  # float64
+from atid_jax import simulate
+from atid_jax.config import load_config
+
+want, out = int(sys.argv[1]), sys.argv[2]
+assert jax.device_count() == want, (jax.devices(), want)
+p = load_config(overrides=["solver.duration_s=1.5", "solver.transient_s=0.5",
+                           'solver.method="tsit5"', "solver.rtol=1e-4", "solver.atol=1e-6"])
+seeds = np.arange(3, 9)  # 6 seeds: padded to 8 on 4 devices
+r = simulate.run_monte_carlo("sf", p, seeds)
+again = simulate.run_monte_carlo("sf", p, seeds)  # must reuse the compiled program
+assert again.compile_s == 0.0 and len(simulate._COMPILED) == 1
+devices = list(simulate._COMPILED)[0][-1]  # the cache key names the devices (None on one)
+assert (devices is None) if want == 1 else (len(devices[0]) == want), devices
+np.savez(out, seeds=r.seeds, num_steps=np.asarray(r.run.num_steps),
+         body_acc=np.asarray(r.run.channels["body_acc_m_s2"]),
+         **{"m_" + k: v for k, v in r.metrics.items()})
+"""
+
+
+def _env(devices: int) -> dict[str, str]:
+    env = dict(os.environ)
+    flags = [f for f in env.get("XLA_FLAGS", "").split() if "force_host_platform_device_count" not in f]
+    if devices > 1:
+        flags.append(f"--xla_force_host_platform_device_count={devices}")
+    env["XLA_FLAGS"] = " ".join(flags)
+    env["JAX_PLATFORMS"] = "cpu"  # the forced device count is the CPU backend's
+    env["JAX_COMPILATION_CACHE_DIR"] = str(REPO / ".pytest_cache" / "jax")
+    env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "2"
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def test_four_devices_match_one_device_bitwise(tmp_path):
+    procs = {}
+    for n in (1, 4):
+        procs[n] = subprocess.Popen(
+            [sys.executable, "-c", WORKER, str(n), str(tmp_path / f"d{n}.npz")],
+            env=_env(n), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )
+    for n, proc in procs.items():
+        out, _ = proc.communicate(timeout=900)
+        assert proc.returncode == 0, f"{n}-device worker failed:\n{out[-4000:]}"
+    one, four = np.load(tmp_path / "d1.npz"), np.load(tmp_path / "d4.npz")
+    assert sorted(one.files) == sorted(four.files)
+    assert one["seeds"].tolist() == four["seeds"].tolist() == list(range(3, 9))
+    assert four["body_acc"].shape[0] == 6  # padding trimmed
+    for k in one.files:
+        assert np.array_equal(one[k], four[k]), f"{k}: 4-device result differs from 1-device"
+    assert np.all(np.isfinite(one["m_rms_body_acc_m_s2"]))
+    assert len(set(one["m_rms_body_acc_m_s2"].tolist())) == 6  # six different roads
+
+
+def test_padding_helpers():
+    x = np.arange(6)
+    xp, n = sharding.pad_to_devices(x, n_devices=4)
+    assert n == 6 and xp.tolist() == [0, 1, 2, 3, 4, 5, 5, 5]
+    assert sharding.pad_to_devices(x, n_devices=3)[0] is x
+    y = jnp.arange(10.0).reshape(5, 2)
+    yp, n = sharding.pad_to_devices(y, axis=0, n_devices=4)
+    assert isinstance(yp, jnp.ndarray) and yp.shape == (8, 2) and n == 5
+    assert np.array_equal(np.asarray(yp[5:]), np.tile(np.asarray(y[-1:]), (3, 1)))
+    zp, _ = sharding.pad_to_devices(np.ones((2, 3)), axis=1, n_devices=2)
+    assert zp.shape == (2, 4)
+    assert [sharding.padded_size(n, 4) for n in (1, 4, 5, 8)] == [4, 4, 8, 8]
+    tree = {"a": np.arange(8), "b": np.ones((8, 3))}
+    t = sharding.trim(tree, 6)
+    assert t["a"].shape == (6,) and t["b"].shape == (6, 3)
+    with pytest.raises(ValueError):
+        sharding.pad_to_devices(np.zeros(0))
+
+
+def test_one_device_is_a_no_op():
+    if sharding.device_count() != 1:
+        pytest.skip("this process sees several devices")
+    tree = {"s": jnp.arange(3)}
+    assert sharding.shard_batch(tree)["s"] is tree["s"]
+    x, n = sharding.prepare_batch(tree["s"])
+    assert x is tree["s"] and n == 3
+    assert sharding.finish_batch(tree, 3) is tree
+    f = lambda a: a
+    assert sharding.shard_over_batch(f) is f
+    assert sharding.batch_sharding().mesh.axis_names == ("batch",)
