@@ -123,9 +123,9 @@ class Screw(eqx.Module):
 
     lead_m: float = positive(0.1, typical=(1e-3, 0.05), unit="m")
     inertia_kgm2: float = nonneg(typical=(1e-7, 1e-2), unit="kg·m²")
-    static_friction_Nm: float = nonneg(50.0)
-    viscous_friction_Nms: float = nonneg(10.0)
-    clearance_m: float = nonneg(0.01)
+    static_friction_Nm: float = nonneg(50.0, unit="N·m")
+    viscous_friction_Nms: float = nonneg(10.0, unit="N·m·s/rad")
+    clearance_m: float = nonneg(0.01, unit="m")
     axial_stiffness_N_m: float = positive(typical=(1e6, 1e11), unit="N/m")
     axial_damping_Ns_m: float = nonneg()
     node_mass_kg: float = positive(typical=(1e-3, 20.0), unit="kg")
@@ -163,11 +163,11 @@ class Gear(eqx.Module):
     planet_rotation_mass_kg: float = positive()
     planet_revolution_mass_kg: float = nonneg()
     carrier_rotation_mass_kg: float = nonneg()
-    static_friction_Nm: float = nonneg(10.0)
-    viscous_friction_Nms: float = nonneg(1.0)
-    backlash_m: float = nonneg(0.01)
+    static_friction_Nm: float = nonneg(10.0, unit="N·m")
+    viscous_friction_Nms: float = nonneg(1.0, unit="N·m·s/rad")
+    backlash_m: float = nonneg(0.01, unit="m")
     planet_backlash_m: tuple = eqx.field(
-        static=True, metadata={"rule": Rule("float_list", 0.0, 0.01)}
+        static=True, metadata={"rule": Rule("float_list", 0.0, 0.01, unit="m")}
     )
     mesh_stiffness_N_m: float = positive(typical=(1e6, 1e11), unit="N/m")
     mesh_damping_ratio: float = nonneg(2.0)
@@ -177,7 +177,7 @@ class Road(eqx.Module):
     """ISO 8608 random road (MODEL.md §4)."""
 
     iso_class: str = _static(Rule("str", choices=tuple(ISO_8608_CLASSES)))
-    speed_kmh: float = positive(300.0)
+    speed_kmh: float = positive(300.0, unit="km/h")
     reference_spatial_frequency_per_m: float = positive()
     low_cutoff_per_m: float = nonneg()
     sample_interval_s: float = _num(0.0, 0.01, low_open=True, static=True)
@@ -212,7 +212,7 @@ class Solver(eqx.Module):
     rtol: float = _num(0.0, 1.0, low_open=True, high_open=True, static=True)
     atol: float = _num(0.0, 1.0, low_open=True, high_open=True, static=True)
     max_steps: int = _static(Rule("int", 1, 10**9))
-    duration_s: float = _num(0.0, 3600.0, low_open=True, static=True)
+    duration_s: float = _num(0.0, 3600.0, low_open=True, static=True, unit="s")
     transient_s: float = _num(0.0, static=True)
     save_rate_hz: float = _num(0.0, 1e5, low_open=True, static=True)
     seeds: int = _static(Rule("int", 1, 10000))

@@ -28,8 +28,12 @@ subprocess per duration compiles it and reads XLA's `memory_analysis()` (the buf
 program allocates: arguments, outputs, temporaries), and with --memory-run also runs it and
 reports `resource.getrusage(RUSAGE_SELF).ru_maxrss` before and after the run.
 
-    python benchmarks/gradients.py            # 16 seeds x 5 s, writes benchmarks/results_gradients.json
-    python benchmarks/gradients.py --quick    # 4 seeds x 1.5 s, 1 repeat, fewer variants
+    python benchmarks/gradients.py            # 16 seeds x 3 s + memory at 10, 20, 80 s x 2 seeds
+                                              # (writes benchmarks/results_gradients.json)
+    python benchmarks/gradients.py --quick    # 4 seeds x 1.5 s, 1 repeat, 3 variants, no memory sweep
+
+Timings: wall medians and process CPU medians (all threads). On a shared, loaded machine the
+wall time includes waiting for a core; the CPU-time ratios are then the better measure.
 """
 
 from __future__ import annotations
@@ -120,8 +124,9 @@ def make_objective(p, roads, refs):
 
 def compile_case(fn, u0, adj=None):
     """(compile seconds, compiled) of jit(fn) at u0, traced with adjoint `adj`."""
+    fresh = lambda u: fn(u)  # a new function object: JAX's trace cache must not reuse another adjoint's
     with adjoint(adj):
-        return timed(lambda: jax.jit(fn).lower(u0).compile())
+        return timed(lambda: jax.jit(fresh).lower(u0).compile())
 
 
 def memory_stats(compiled) -> dict:
@@ -242,10 +247,10 @@ def main(argv=None) -> int:
     ap.add_argument("--save-rate", type=float, default=200.0)
     ap.add_argument("--max-steps", type=int, default=400_000)
     ap.add_argument("--seeds", type=int, default=16)
-    ap.add_argument("--duration", type=float, default=5.0)
-    ap.add_argument("--transient", type=float, default=1.0)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--checkpoints", nargs="+", default=["none", "64", "1024"],
+    ap.add_argument("--duration", type=float, default=3.0)
+    ap.add_argument("--transient", type=float, default=0.5)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--checkpoints", nargs="+", default=["none", "32"],
                     help="RecursiveCheckpointAdjoint checkpoints ('none' = diffrax default)")
     ap.add_argument("--no-forward-mode", action="store_true")
     ap.add_argument("--no-backsolve", action="store_true")
@@ -257,7 +262,8 @@ def main(argv=None) -> int:
                     help="also run the gradient (ru_maxrss after the run)")
     ap.add_argument("--memory-worker", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--quick", action="store_true",
-                    help="4 seeds x 1.5 s, 1 repeat, default checkpoints only, SciPy 0.2 s RK45")
+                    help="4 seeds x 1.5 s, 1 repeat, default checkpoints, no BacksolveAdjoint, "
+                         "SciPy 0.2 s RK45, no memory sweep")
     ap.add_argument("--out", default=str(HERE / "results_gradients.json"))
     args = ap.parse_args(argv)
     if args.memory_worker is not None:
@@ -265,6 +271,7 @@ def main(argv=None) -> int:
     if args.quick:
         args.seeds, args.duration, args.transient, args.repeats = 4, 1.5, 0.5, 1
         args.checkpoints, args.scipy_methods, args.scipy_duration = ["none"], ["RK45"], 0.2
+        args.no_backsolve, args.memory_durations = True, []
 
     p, roads = setup(args, args.duration, args.seeds)
     results = {"settings": vars(args), "variables": VARIABLES, "rows": [], "memory": [], "fd": []}

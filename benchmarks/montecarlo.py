@@ -23,6 +23,8 @@ and the rate of RHS evaluations when vmapped over a large batch of states (no so
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -127,23 +129,26 @@ def rhs_cost(args, model, batch=4096):
     nroad = numpy_roads(p, [0])[0]
     yn = np.asarray(y0)
     reps = 2000
-    tn, _ = timed(lambda: [nm.rhs(0.7, yn, nroad) for _ in range(reps)])
+    tn = median_time(lambda: [nm.rhs(0.7, yn, nroad) for _ in range(reps)], repeats=3)
     return {
         "model": model,
         "xla_flops_per_rhs": float(cost.get("flops", float("nan"))),
         "xla_transcendentals_per_rhs": float(cost.get("transcendentals", float("nan"))),
-        "jax_batched_rhs_per_s": batch / tb["median_s"],
-        "jax_batched_rhs_ns": tb["median_s"] / batch * 1e9,
-        "numpy_rhs_us": tn / reps * 1e6,
+        # CPU time (robust on a loaded machine); wall time alongside
+        "jax_batched_rhs_per_cpu_s": batch / tb["cpu_median_s"],
+        "jax_batched_rhs_ns": tb["cpu_median_s"] / batch * 1e9,
+        "jax_batched_rhs_wall_ns": tb["median_s"] / batch * 1e9,
+        "numpy_rhs_us": tn["cpu_median_s"] / reps * 1e6,
+        "numpy_rhs_wall_us": tn["median_s"] / reps * 1e6,
     }
 
 
 def gemm_gflops(nsize=1024):
-    """Rough machine rate: NumPy float64 matmul GFLOP/s (all BLAS threads)."""
+    """Rough machine rate: NumPy float64 matmul GFLOP per CPU second (all BLAS threads)."""
     a = np.random.default_rng(0).normal(size=(nsize, nsize))
     a @ a
-    t = median_time(lambda: a @ a, repeats=3)
-    return 2.0 * nsize**3 / t["median_s"] / 1e9
+    t = median_time(lambda: a @ a, repeats=5)
+    return 2.0 * nsize**3 / t["cpu_median_s"] / 1e9
 
 
 def main(argv=None) -> int:
@@ -155,11 +160,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=64)
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--scipy-methods", nargs="+", default=["RK45", "LSODA"])
+    ap.add_argument("--scipy-methods", nargs="*", default=["RK45", "LSODA"],
+                    help="SciPy methods (none: JAX only)")
     ap.add_argument("--scipy-seeds", type=int, default=2)
     ap.add_argument("--scipy-duration-sf", type=float, default=2.0)
     ap.add_argument("--scipy-duration-pf", type=float, default=1.0)
     ap.add_argument("--no-floor", action="store_true", help="skip the RHS-cost / floor measurements")
+    ap.add_argument("--only-floor", action="store_true",
+                    help="redo only the floor part, on the JAX rows already in --out")
     ap.add_argument("--quick", action="store_true", help="~2 min: 8 x 2 s JAX, 1 x 0.3 / 0.15 s SciPy")
     ap.add_argument("--out", default=str(HERE / "results_montecarlo.json"))
     args = ap.parse_args(argv)
@@ -167,9 +175,15 @@ def main(argv=None) -> int:
         args.seeds, args.duration, args.repeats = 8, 2.0, 2
         args.scipy_seeds, args.scipy_duration_sf, args.scipy_duration_pf = 1, 0.3, 0.15
 
-    results = {"settings": vars(args), "rows": [], "ratios": [], "rhs_cost": []}
+    if args.only_floor:  # recompute the floor part from the JAX rows of an existing file
+        results = json.loads(Path(args.out).read_text())["results"]
+        results["rhs_cost"] = []
+        models = []
+    else:
+        results = {"settings": vars(args), "rows": [], "ratios": [], "rhs_cost": []}
+        models = args.models
     rows = results["rows"]
-    for model in args.models:
+    for model in models:
         print(f"[{model}] JAX {args.seeds} seeds x {args.duration:g} s ...", flush=True)
         jrow = bench_jax(args, model)
         rows.append(jrow)
@@ -190,7 +204,7 @@ def main(argv=None) -> int:
 
     if not args.no_floor:
         results["gemm_gflops"] = gemm_gflops()
-        for model in args.models:
+        for model in args.models if not args.only_floor else sorted({r["model"] for r in rows}):
             results["rhs_cost"].append(rhs_cost(args, model))
         for c in results["rhs_cost"]:
             j = next(r for r in rows if r["engine"] == "jax" and r["model"] == c["model"])
@@ -200,8 +214,12 @@ def main(argv=None) -> int:
             evals = k * j["steps_per_seed"] * j["seeds"]
             c["jax_rhs_evals_total"] = evals
             c["floor_flops_s"] = evals * c["xla_flops_per_rhs"] / (results["gemm_gflops"] * 1e9)
-            c["floor_batched_rhs_s"] = evals / c["jax_batched_rhs_per_s"]
+            c["floor_batched_rhs_s"] = evals / c["jax_batched_rhs_per_cpu_s"]
             c["jax_wall_median_s"] = j["wall_median_s"]
+            c["jax_cpu_median_s"] = j.get("cpu_median_s")
+            cpu = j.get("cpu_median_s", math.nan)
+            c["jax_cpu_ns_per_seed_step"] = cpu / j["steps_max"] / j["seeds"] * 1e9
+            c["flops_per_seed_step"] = k * c["xla_flops_per_rhs"]
         write_json(args.out, results)
 
     cols = [
@@ -217,14 +235,16 @@ def main(argv=None) -> int:
         ("throughput_ratio", "throughput ratio JAX / SciPy (wall)", ".0f"),
         ("cpu_throughput_ratio", "ratio (CPU time)", ".0f")]))
     if results["rhs_cost"]:
-        print(f"\nNumPy 1024^2 matmul: {results.get('gemm_gflops', float('nan')):.1f} GFLOP/s")
+        print(f"\nNumPy 1024^2 matmul: {results.get('gemm_gflops', float('nan')):.1f} GFLOP per CPU-s")
         print(fmt_table(results["rhs_cost"], [
             ("model", "model", ""), ("xla_flops_per_rhs", "flops / RHS", ".0f"),
             ("xla_transcendentals_per_rhs", "transc. / RHS", ".0f"),
-            ("jax_batched_rhs_ns", "batched RHS ns", ".0f"), ("numpy_rhs_us", "NumPy RHS us", ".1f"),
+            ("jax_batched_rhs_ns", "batched RHS CPU ns", ".0f"), ("numpy_rhs_us", "NumPy RHS CPU us", ".1f"),
+            ("flops_per_seed_step", "flops / seed-step", ".0f"),
+            ("jax_cpu_ns_per_seed_step", "JAX CPU ns / seed-step", ".0f"),
             ("floor_flops_s", "floor (flops) s", ".3f"),
             ("floor_batched_rhs_s", "floor (batched RHS) s", ".2f"),
-            ("jax_wall_median_s", "JAX wall s", ".2f")]))
+            ("jax_cpu_median_s", "JAX CPU s", ".1f"), ("jax_wall_median_s", "JAX wall s", ".1f")]))
     print(f"\nwrote {args.out}")
     return 0
 

@@ -104,6 +104,12 @@ def plot(rows, fits, path: Path) -> None:
             xx = np.linspace(0, x.max() * 1.05, 50)
             ax.plot(xx, f["intercept_s"] + f["slope_s_per_unit"] * xx, "-", lw=1,
                     label=f"fit {f['intercept_s']:.2g} + {f['slope_s_per_unit']:.3g} n  (R² {f['r2']:.3f})")
+        fc = fits.get(series + "_cpu", {})
+        if fc:
+            xx = np.linspace(0, x.max() * 1.05, 50)
+            ax.plot(xx, fc["intercept_s"] + fc["slope_s_per_unit"] * xx, "--", lw=1,
+                    label=f"CPU fit {fc['intercept_s']:.2g} + {fc['slope_s_per_unit']:.3g} n  "
+                          f"(R² {fc['r2']:.3f})")
         other = rs[0]["duration_s"] if series == "seeds" else rs[0]["seeds"]
         ax.set_title(f"sf, {rs[0]['method']}: " + (f"{other:g} s per seed" if series == "seeds"
                                                    else f"{other} seeds"))

@@ -72,8 +72,27 @@ def _reference_job(args):
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     m = {k: float(v) for k, v in per_seed_metrics(run.channels).items()}
     stats = {k: v for k, v in run.stats.items() if k != "wall_s"}
+    channels = {METRICS[k][0]: run.channels[METRICS[k][0]] for k in RMS_KEYS}
     return {"model": model, "seed": seed, "rtol": rtol, "metrics": m, "wall_s": wall, "cpu_s": cpu,
-            "stats": stats, "overrides": overrides}
+            "stats": stats, "overrides": overrides, "channels": channels}
+
+
+def window_rms(x, n_win: int):
+    """RMS of each of `n_win` equal windows of the last axis."""
+    x = np.asarray(x)
+    k = x.shape[-1] // n_win
+    x = x[..., : k * n_win].reshape(*x.shape[:-1], n_win, k)
+    return np.sqrt(np.mean(x * x, axis=-1))
+
+
+def window_errors(channels, ref_channels, n_win: int) -> dict:
+    """Max over `n_win` windows of the relative RMS error, per RMS metric."""
+    out = {}
+    for k in RMS_KEYS:
+        ch = METRICS[k][0]
+        a, b = window_rms(channels[ch], n_win), window_rms(ref_channels[ch], n_win)
+        out[k] = float(np.max(np.abs(a - b) / np.abs(b))) if np.all(b != 0) else float("nan")
+    return out
 
 
 def run_references(jobs, n_workers: int):
@@ -102,11 +121,13 @@ def run_smoothed(model, p, sets, r_values, seeds):
     check(run, model, p, what="(smoothing-error batch)")
     m = {k: np.asarray(v) for k, v in per_seed_metrics(run.channels).items()}
     steps = np.asarray(run.num_steps)
+    chans = {METRICS[k][0]: np.asarray(run.channels[METRICS[k][0]]) for k in RMS_KEYS}
     rows = []
     for b, (seed, r, name, w) in enumerate(members):
         rows.append({"seed": int(seed), "r_kg": float(r), "set": name,
                      "widths": dict(zip(WIDTH_FIELDS, map(float, w), strict=True)),
-                     "metrics": {k: float(v[b]) for k, v in m.items()}, "steps": int(steps[b])})
+                     "metrics": {k: float(v[b]) for k, v in m.items()}, "steps": int(steps[b]),
+                     "channels": {c: v[b] for c, v in chans.items()}})
     timing = {"compile_s": t1 - t0, "compile_cpu_s": c1 - c0, "run_s": t2 - t1, "run_cpu_s": c2 - c1,
               "batch": len(members), "max_steps": int(steps.max())}
     return rows, timing
@@ -125,6 +146,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tight-rtol", type=float, default=1e-8,
                     help="tight JAX rtol (atol = rtol / 100) for the solver-error check; 0 = skip")
     ap.add_argument("--jobs", type=int, default=2, help="parallel reference processes")
+    ap.add_argument("--window", type=float, default=1.0,
+                    help="length of the sub-windows for the worst-window error, s (default 1)")
     ap.add_argument("--set", action="append", default=[], help="config override section.name=value")
     ap.add_argument("--out", default=str(HERE / "smoothing_error.json"))
     a = ap.parse_args(argv)
@@ -147,7 +170,7 @@ def main(argv=None) -> int:
                             "config_widths": dict(zip(WIDTH_FIELDS, map(float, w0), strict=True)),
                             "candidates": CANDIDATES, "solver": p.solver.method,
                             "rtol": p.solver.rtol, "atol": p.solver.atol, "ref_rtol": a.ref_rtol,
-                            "tight_rtol": tight_rtol, "overrides": base},
+                            "tight_rtol": tight_rtol, "window_s": a.window, "overrides": base},
                "models": {}}
 
     for model in models:
@@ -172,10 +195,14 @@ def main(argv=None) -> int:
         check_ref = refs[-1]
         ref0 = main_refs[(seeds[0], r_values[-1])]["metrics"]
         ref_self = {k: relative_error(ref0[k], check_ref["metrics"][k]) for k in RMS_KEYS}
+        n_win = max(1, int(round((duration - a.transient) / a.window)))
         for rows in (smooth_rows, tight_rows):
             for row in rows:
-                ref = main_refs[(row["seed"], row["r_kg"])]["metrics"]
-                row["rel_error"] = {k: relative_error(row["metrics"][k], ref[k]) for k in RMS_KEYS}
+                ref = main_refs[(row["seed"], row["r_kg"])]
+                row["rel_error"] = {k: relative_error(row["metrics"][k], ref["metrics"][k]) for k in RMS_KEYS}
+                row["window_rel_error"] = window_errors(row.pop("channels"), ref["channels"], n_win)
+        for x in refs:
+            x.pop("channels")
         # solver error at the default tolerance: default-tol minus tight-tol, same widths
         solver_err = []
         for trow in tight_rows:
@@ -213,13 +240,17 @@ def table(model: str, res: dict, seeds) -> str:
         for k in RMS_KEYS:
             out[k] = 100 * _max_err(rs, k)
         out["worst"] = max(v for k in RMS_KEYS if (v := out[k]) == v)
+        win = [100 * max(x["window_rel_error"][k] for x in rs) for k in HEADLINE]
+        out["win_worst"] = max(v for v in win if v == v)
         rows.append(out)
     cols = [("model", "model", ""), ("r", "r (kg)", ".0f"), ("set", "widths", ""),
             ("rms_body_acc_m_s2", "body acc %", ".3g"), ("rms_tire_load_N", "tyre load %", ".3g"),
             ("rms_power_W", "power %", ".3g"), ("rms_suspension_travel_m", "travel %", ".3g"),
             ("rms_motor_torque_Nm", "torque %", ".3g"), ("rms_motor_speed_rad_s", "speed %", ".3g"),
-            ("worst", "worst %", ".3g"), ("steps", "steps/seed", "d")]
-    txt = f"Relative error vs exact reference (max over {len(seeds)} seed(s)), {model}:\n\n"
+            ("worst", "worst %", ".3g"), ("win_worst", "worst window %", ".3g"),
+            ("steps", "steps/seed", "d")]
+    txt = (f"Relative error vs exact reference (max over {len(seeds)} seed(s); worst window: the "
+           f"largest body/tyre/power error over sub-windows), {model}:\n\n")
     txt += fmt_table(rows, cols)
     if res["solver_error"]:
         srows = []

@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -232,7 +233,7 @@ def run_loop(
                 new["lam"][i] = np.maximum(0.0, state["lam"][i] - state["rho"] * (margins[i] - safety))
                 new["u_prev"][i] = state["u"][i]
             u_next, opt_next = update(jnp.asarray(grads), opt_state, jnp.asarray(state["u"]), jnp.asarray(ok))
-            u_next = np.asarray(u_next)
+            u_next = np.asarray(problem.project(u_next, base))
             opt_next = jax.tree_util.tree_map(np.asarray, opt_next)
             for i in range(K):
                 if ok[i]:

@@ -62,6 +62,8 @@ PEAKS = (
     "peak_suspension_travel_m",
 )
 H1_CHANNELS = ("road_velocity_m_s", "body_acc_m_s2", "tire_load_N")
+_PROJECTION_TARGET = 1e-9  # the projection aims just inside the feasible side (margin >= 0 exactly)
+_PROJECTION_SWEEPS = 8
 _TINY = 1e-30  # inside sqrt(mean square): keeps d rms / d x finite where a channel is exactly 0 (r = 0)
 
 
@@ -82,6 +84,8 @@ class Problem:
         self.s = s
         self.space = DesignSpace(s.variables)
         self.constraints = tuple(s.constraints.enabled)
+        # declared relations (no simulation): enforced by projection after every step
+        self.analytic = tuple(c for c in self.constraints if not CONSTRAINTS[c][1])
         self.safety = np.array(
             [s.constraints.safety_margin if CONSTRAINTS[c][1] else 0.0 for c in self.constraints]
         )
@@ -103,6 +107,7 @@ class Problem:
         vg = jax.value_and_grad(self.lagrangian, has_aux=True)
         self.value_and_grad = jax.jit(jax.vmap(vg, in_axes=(0, 0, None, 0, None, None)))
         self.forward = jax.jit(jax.vmap(self.assess_channels, in_axes=(0, 0, None, None)))
+        self.project = jax.jit(jax.vmap(self._project_one, in_axes=(0, None)))
         self._compiled: dict = {}  # batch size -> compiled objective+gradient (ahead of time)
         self.compiles = 0
 
@@ -143,40 +148,63 @@ class Problem:
         ok = jnp.all(run.result == 0) & finite
         return st, peaks, ok, {k: ch[k] for k in H1_CHANNELS}
 
-    def margins(self, st: dict, der: dict, p: Params) -> tuple[Array, Array]:
-        """(margins g (m,), constrained values (m,)) in the order of `self.constraints`."""
+    def _margin(self, name: str, st: dict | None, der: dict, p: Params) -> tuple[Array, Array]:
+        """(margin g, constrained value) of one constraint; `st` may be None for an analytic one."""
         c, k = self.s.constraints, self.s.constraints.peak_sigma
         lim = c.limits
         fw = self.s.flywheel
-        table = {
+        if name == "flywheel_realisable":
+            # normalised by the total rotor inertia the inertance needs at this lead
+            v = der["flywheel_inertia_kgm2"]
+            return (v - fw.min_inertia_kgm2) / der["rotor_inertia_total_kgm2"], v
+        if name == "flywheel_mass":
+            v = der["flywheel_mass_kg"]
+            return 1.0 - v / fw.mass_limit_kg, v
+        if name == "preload_friction":
+            v = p.screw.static_friction_Nm
+            return v / der["min_static_friction_Nm"] - 1.0, v
+        v, limit = {
             "motor_peak_torque": (k * st["rms_command_torque_Nm"], lim["motor_peak_torque_Nm"]),
             "motor_rms_torque": (st["rms_motor_torque_Nm"], lim["motor_rms_torque_Nm"]),
             "motor_speed": (k * st["rms_motor_speed_rad_s"], lim["motor_speed_rad_s"]),
             "motor_power": (st["rms_power_W"], lim["motor_power_W"]),
             "working_space": (k * st["rms_suspension_travel_m"], lim["working_space_m"]),
             "tire_load": (k * st["rms_tire_load_N"], der["static_tire_load_N"]),
-            "flywheel_mass": (der["flywheel_mass_kg"], fw.mass_limit_kg),
-        }
-        gs, vals = [], []
-        for name in self.constraints:
-            if name in table:
-                v, limit = table[name]
-                gs.append(1.0 - v / limit)
-                vals.append(v)
-            elif name == "flywheel_realisable":
-                # normalised by the total rotor inertia the inertance needs at this lead
-                v = der["flywheel_inertia_kgm2"]
-                gs.append((v - fw.min_inertia_kgm2) / der["rotor_inertia_total_kgm2"])
-                vals.append(v)
-            elif name == "preload_friction":
-                v = p.screw.static_friction_Nm
-                gs.append(v / der["min_static_friction_Nm"] - 1.0)
-                vals.append(v)
-            else:  # pragma: no cover (settings validate the names)
-                raise KeyError(name)
-        if not gs:
+        }[name]
+        return 1.0 - v / limit, v
+
+    def margins(self, st: dict, der: dict, p: Params) -> tuple[Array, Array]:
+        """(margins g (m,), constrained values (m,)) in the order of `self.constraints`."""
+        if not self.constraints:
             return jnp.zeros((0,)), jnp.zeros((0,))
-        return jnp.stack(gs), jnp.stack(vals)
+        pairs = [self._margin(n, st, der, p) for n in self.constraints]
+        return jnp.stack([g for g, _ in pairs]), jnp.stack([v for _, v in pairs])
+
+    def analytic_margins(self, u: Array, base: Params) -> Array:
+        """Margins of the declared-relation constraints (no simulation), order of `self.analytic`."""
+        p, der = derived(self.s, self.space, base, self.space.to_physical(u))
+        return jnp.stack([self._margin(n, None, der, p)[0] for n in self.analytic])
+
+    def _project_one(self, u: Array, base: Params) -> Array:
+        """Restore the declared relations: linearised orthogonal projections in u, box-aware."""
+        if not self.analytic:
+            return u
+        target = _PROJECTION_TARGET
+        jac = jax.jacfwd(self.analytic_margins)
+
+        def sweep(_, u):
+            g, J = self.analytic_margins(u, base), jac(u, base)
+            for j in range(len(self.analytic)):
+                gj = J[j]
+                # a coordinate at its bound cannot move further out of the box
+                free = ~(((u <= 0.0) & (gj < 0.0)) | ((u >= 1.0) & (gj > 0.0)))
+                gj = jnp.where(free, gj, 0.0)
+                need = jnp.maximum(0.0, target - g[j])
+                u = jnp.clip(u + need / jnp.maximum(jnp.dot(gj, gj), 1e-300) * gj, 0.0, 1.0)
+                g = self.analytic_margins(u, base)
+            return u
+
+        return jax.lax.fori_loop(0, _PROJECTION_SWEEPS, sweep, u)
 
     def _assess(self, u: Array, w: Array, roads, base: Params):
         x = self.space.to_physical(u)

@@ -185,6 +185,8 @@ def optimise(
     t_start, c_start = time.perf_counter(), time.process_time()
     out = Path(out if out is not None else (s.out + ("_pareto" if mode == "pareto" else "")))
     out.mkdir(parents=True, exist_ok=True)
+    if problem is not None and problem.s.digest() != s.digest():
+        raise ValueError("optimise(): `problem` was built from other settings")
     problem = problem or Problem(s)
     if mode == "single":
         weights = problem.weights()
@@ -266,7 +268,7 @@ def optimise(
             })
         init = _merge(initial_train, paper_val, problem)
         ax = s.pareto.axes
-        idx = [OBJECTIVE_TERMS.index(a) for a in ax]
+        idx = [list(OBJECTIVE_TERMS).index(a) for a in ax]
         xs = [f["terms"][ax[0]] for f in front]
         ys = [f["terms"][ax[1]] for f in front]
         result.update({

@@ -150,7 +150,7 @@ class OptimiserSpec:
 @dataclasses.dataclass(frozen=True)
 class ParetoSpec:
     weights: tuple[tuple[float, ...], ...]  # one weight vector per front point (OBJECTIVE_TERMS order)
-    terms: tuple[str, str]  # the two metrics on the front's axes
+    axes: tuple[str, str]  # the two objective terms on the front's axes
     iterations: int
 
 

@@ -26,7 +26,6 @@ def test_notebook_runs_at_small_size(name, monkeypatch):
     nb = nbformat.read(path, as_version=4)
     monkeypatch.setenv("ATID_NOTEBOOK_SCALE", "small")
     monkeypatch.setenv("TQDM_DISABLE", "1")
-    monkeypatch.setenv("MPLBACKEND", "Agg")
     client = nbclient.NotebookClient(
         nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}},
     )

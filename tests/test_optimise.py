@@ -44,9 +44,18 @@ def linear_settings(tmp_path: Path, **over):
         "constraints.enabled": LINEAR_CONSTRAINTS,
         "optimiser.iterations": 8,
         "optimiser.checkpoint_every": 2,
+        "pareto.weights": [[1.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.0, 1.0, 0.0]],
+        "pareto.iterations": 8,
     }
     ov.update(over)
     return load_settings(QUICK, ov)
+
+
+@pytest.fixture(scope="module")
+def lin(tmp_path_factory):
+    """One compiled linear problem shared by the loop tests (explicit output folders)."""
+    s = linear_settings(tmp_path_factory.mktemp("lin"))
+    return s, Problem(s)
 
 
 # ----------------------------------------------------------------------------- config
@@ -142,10 +151,10 @@ def test_preload_coupling(tmp_path):
 
 
 # ----------------------------------------------------------------------------- the loop
-def test_single_run_improves_and_compiles_once(tmp_path):
-    s = linear_settings(tmp_path)
-    res = optimise(s, progress=False, log=lambda m: None)
-    out = Path(s.out)
+def test_single_run_improves_and_compiles_once(lin, tmp_path):
+    s, pb = lin
+    out = tmp_path / "single"
+    res = optimise(s, out, progress=False, log=lambda m: None, problem=pb)
     saved = json.loads((out / "result.json").read_text())
     assert saved["mode"] == "single"
     for key in ("initial", "optimum"):
@@ -167,28 +176,30 @@ def test_single_run_improves_and_compiles_once(tmp_path):
     assert res["checks"]["objective_improved"]
 
 
-def test_resume_is_bitwise_identical(tmp_path):
-    full = optimise(linear_settings(tmp_path / "a"), progress=False, figures=False, log=lambda m: None)
+def test_resume_is_bitwise_identical(lin, tmp_path):
+    s, pb = lin
+    kw = dict(progress=False, figures=False, problem=pb)
+    full = optimise(s, tmp_path / "a", log=lambda m: None, **kw)
     for k in (3, 4):  # 3: the last checkpoint is at 2, iteration 3 is redone; 4: resumes at 4
-        s = linear_settings(tmp_path / f"b{k}")
+        out = tmp_path / f"b{k}"
         with pytest.raises(Interrupted):
-            optimise(s, progress=False, figures=False, stop_after=k, log=lambda m: None)
-        assert not (Path(s.out) / "result.json").exists()
+            optimise(s, out, stop_after=k, log=lambda m: None, **kw)
+        assert not (out / "result.json").exists()
         logs = []
-        res = optimise(s, resume=True, progress=False, figures=False, log=logs.append)
+        res = optimise(s, out, resume=True, log=logs.append, **kw)
         assert any("resuming" in m for m in logs)
         assert res["history"] == full["history"]
         assert res["optimum"] == full["optimum"]
         assert res["initial"] == full["initial"]
 
 
-def test_resume_refuses_another_config(tmp_path):
-    s = linear_settings(tmp_path)
+def test_resume_refuses_another_config(lin, tmp_path):
+    s, pb = lin
     with pytest.raises(Interrupted):
-        optimise(s, progress=False, figures=False, stop_after=2, log=lambda m: None)
+        optimise(s, tmp_path, progress=False, figures=False, stop_after=2, log=lambda m: None, problem=pb)
     s2 = linear_settings(tmp_path, **{"objective.body_acc": 0.9})
     with pytest.raises(ConfigError, match="different config"):
-        optimise(s2, resume=True, progress=False, figures=False, log=lambda m: None)
+        optimise(s2, tmp_path, resume=True, progress=False, figures=False, log=lambda m: None)
 
 
 class _NaNProblem(Problem):
@@ -229,12 +240,10 @@ def test_nan_initial_design_is_an_error(tmp_path):
         optimise(s, problem=Bad(s), progress=False, figures=False, log=lambda m: None)
 
 
-def test_pareto_front_is_one_vectorised_run(tmp_path):
-    s = linear_settings(tmp_path, **{
-        "pareto.weights": [[1.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.0, 1.0, 0.0]], "pareto.iterations": 8,
-    })
+def test_pareto_front_is_one_vectorised_run(lin, tmp_path):
+    s, pb = lin
     out = tmp_path / "pareto"
-    res = optimise(s, out, mode="pareto", progress=False, log=lambda m: None)
+    res = optimise(s, out, mode="pareto", progress=False, log=lambda m: None, problem=pb)
     assert res["compiled_programs"]["value_and_grad"] == 1  # one program for the 3 weight vectors
     front = res["front"]
     assert len(front) == 3

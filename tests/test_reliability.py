@@ -96,7 +96,7 @@ def test_overridden_value_is_named_as_set_and_file_value_by_file(tmp_path):
 
 
 def test_first_seed_plus_seeds_must_fit_32_bits():
-    with pytest.raises(ConfigError, match=r"solver.first_seed \+ solver.seeds = 4294967311: expected at most"):
+    with pytest.raises(ConfigError, match=r"first_seed \+ solver.seeds = 4294967311: expected at most"):
         load_config(PAPER, ["solver.first_seed=4294967295"])
 
 
@@ -403,7 +403,8 @@ def test_same_config_and_seeds_give_bitwise_identical_results(capsys):
     prov = here[0]["provenance"]
     for pkg in ("python", "atid-jax", "jax", "jaxlib", "diffrax", "equinox", "numpy"):
         assert prov["versions"][pkg] and prov["versions"][pkg] != "not installed"
-    expected = as_dict(load_config(PAPER, ["solver.seeds=2", "solver.duration_s=2.0", "solver.transient_s=1.0"]))
+    same = ["solver.seeds=2", "solver.duration_s=2.0", "solver.transient_s=1.0"]
+    expected = as_dict(load_config(PAPER, same))
     assert prov["config"] == json.loads(json.dumps(expected))
     assert here[0]["seeds"] == [0, 1]
     assert prov["config"]["solver"]["first_seed"] == 0 and prov["config"]["solver"]["seeds"] == 2

@@ -36,15 +36,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_config_args(p)
     p.add_argument("--out", default="docs", metavar="DIR", help="output folder (default: docs)")
-    p.add_argument("--report-config", default=None, metavar="TOML",
-                   help="report sizes and settings (default: configs/report.toml)")
-    p.add_argument("--scale", type=float, default=1.0,
-                   help="multiply seeds and record length by this (e.g. 0.25 for a quick look)")
-    p.add_argument("--seeds", type=int, default=None,
-                   help="road seeds per value (overrides the report config)")
+    p.add_argument(
+        "--report-config",
+        default=None,
+        metavar="TOML",
+        help="report sizes and settings (default: configs/report.toml)",
+    )
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=1.0,
+        help="multiply seeds and record length by this (e.g. 0.25 for a quick look)",
+    )
+    p.add_argument(
+        "--seeds", type=int, default=None, help="road seeds per value (overrides the report config)"
+    )
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per seed")
-    p.add_argument("--studies", default=None, metavar="A,B,...",
-                   help="comma-separated subset of the studies (default: all of the report config)")
+    p.add_argument(
+        "--studies",
+        default=None,
+        metavar="A,B,...",
+        help="comma-separated subset of the studies (default: all of the report config)",
+    )
     p.add_argument("--workers", type=int, default=None, help="threads running chunks")
     p.add_argument("--no-assumptions", action="store_true", help="skip the assumed-parameter sweeps")
     p.add_argument("--no-solver-check", action="store_true", help="skip the solver cross-check")
@@ -54,8 +67,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 # --------------------------------------------------------------------------- settings
 _KEYS = {
-    "report": {"config", "seeds", "duration_s", "transient_s", "segment_s", "chunk", "workers", "set",
-               "studies"},
+    "report": {
+        "config",
+        "seeds",
+        "duration_s",
+        "transient_s",
+        "segment_s",
+        "chunk",
+        "workers",
+        "set",
+        "studies",
+    },
     "assumptions": {"seeds", "sf", "pf"},
     "solver_check": {"seeds", "duration_s", "transient_s", "reference_method", "models"},
 }
@@ -121,10 +143,15 @@ class Settings:
         self.studies = names
         asm = raw.get("assumptions", {})
         self.assumption_seeds = max(2, round(int(asm.get("seeds", 4)) * min(1.0, args.scale)))
-        self.assumptions = [] if args.no_assumptions else [
-            (model, param, [float(v) for v in vals])
-            for model in ("sf", "pf") for param, vals in asm.get(model, [])
-        ]
+        self.assumptions = (
+            []
+            if args.no_assumptions
+            else [
+                (model, param, [float(v) for v in vals])
+                for model in ("sf", "pf")
+                for param, vals in asm.get(model, [])
+            ]
+        )
         chk = raw.get("solver_check", {})
         self.solver_check = None if args.no_solver_check else chk
         self.progress = not args.no_progress
@@ -182,8 +209,10 @@ def _comparison_section(comp, figs: dict[str, str]) -> tuple[list[str], dict]:
     lines = ["## Study 1 — linear vs SF vs PF, passive TID (r = 0) and ATID (r = 300 kg)", ""]
     lines += [f"![characteristics]({figs['characteristics']})", "", f"![measures]({figs['bars']})", ""]
     keys = ("rms_body_acc_m_s2", "rms_tire_load_N", "rms_suspension_travel_m", "rms_power_W", "peak_power_W")
-    head = ("| model | r (kg) | RMS body acc. (m/s²) | RMS tyre load (N) | RMS travel (mm) | RMS power (W) "
-            "| peak power (W) |")
+    head = (
+        "| model | r (kg) | RMS body acc. (m/s²) | RMS tyre load (N) | RMS travel (mm) | RMS power (W) "
+        "| peak power (W) |"
+    )
     lines += [head, "|" + " --- |" * 7]
     for m in comp.models:
         est = comp.estimates(m)
@@ -204,8 +233,12 @@ def _comparison_section(comp, figs: dict[str, str]) -> tuple[list[str], dict]:
             f"| {_f(ex['rms_tire_load_N'], 1)} "
             f"| {_f(1e3 * ex['rms_suspension_travel_m'], 2)} | {_f(ex['rms_power_W'], 1)} | — |"
         )
-    lines += ["", "Means ± half-widths of Student-t 95 % intervals over the seeds; the exact row is the "
-              "linear model's stationary solution (no peak exists for a Gaussian process).", ""]
+    lines += [
+        "",
+        "Means ± half-widths of Student-t 95 % intervals over the seeds; the exact row is the "
+        "linear model's stationary solution (no peak exists for a Gaussian process).",
+        "",
+    ]
     facts: dict = {}
     for i, r in enumerate(comp.r_values):
         parts = []
@@ -214,7 +247,12 @@ def _comparison_section(comp, figs: dict[str, str]) -> tuple[list[str], dict]:
                 continue
             rat = comp.ratio(m)
             rb, rt = rat["rms_body_acc_m_s2"][i], rat["rms_tire_load_N"][i]
-            facts[f"{m}_r{r:g}"] = {"body": rb.mean, "tyre": rt.mean}
+            facts[f"{m}_r{r:g}"] = {
+                "body": rb.mean,
+                "body_ci95": list(rb.ci95),
+                "tyre": rt.mean,
+                "tyre_ci95": list(rt.ci95),
+            }
             parts.append(f"{m.upper()} / linear = {_ci(rb)} (body acceleration) and {_ci(rt)} (tyre load)")
         lines.append(f"- r = {_g(r)} kg: " + "; ".join(parts) + ".")
     if 0.0 in comp.r_values and len(comp.r_values) > 1:
@@ -229,21 +267,29 @@ def _comparison_section(comp, figs: dict[str, str]) -> tuple[list[str], dict]:
                 from ..metrics import estimate
 
                 e = estimate(red)
-                parts.append(f"{m.upper()} {_f(100 * e.mean, 1)} % [{_f(100 * e.ci95[0], 1)}, "
-                             f"{_f(100 * e.ci95[1], 1)}]")
-                facts[f"{m}_reduction_r{r:g}"] = e.mean
-            lines.append(f"- The ATID (r = {_g(r)} kg) lowers the RMS body acceleration of the passive TID "
-                         "by: "
-                         + "; ".join(parts) + " (paired per seed).")
+                parts.append(
+                    f"{m.upper()} {_f(100 * e.mean, 1)} % [{_f(100 * e.ci95[0], 1)}, "
+                    f"{_f(100 * e.ci95[1], 1)}]"
+                )
+                facts[f"{m}_reduction_r{r:g}"] = [e.mean, *e.ci95]
+            lines.append(
+                f"- The ATID (r = {_g(r)} kg) lowers the RMS body acceleration of the passive TID "
+                "by: " + "; ".join(parts) + " (paired per seed)."
+            )
             ex0, ex1 = comp.exact_rms[i0]["rms_body_acc_m_s2"], comp.exact_rms[i]["rms_body_acc_m_s2"]
             lines.append(f"  Exact linear value: {_f(100 * (1 - ex1 / ex0), 1)} %.")
             pw = []
             for m in comp.models:
                 e = comp.estimates(m)
-                pw.append(f"{m.upper()} peak {_f(e['peak_power_W'][i].mean, 0)} W, RMS "
-                          f"{_f(e['rms_power_W'][i].mean, 1)} W")
-            lines.append(f"- Actuator power of the ATID (r = {_g(r)} kg): " + "; ".join(pw)
-                         + f" (exact linear RMS {_f(comp.exact_rms[i]['rms_power_W'], 1)} W).")
+                pw.append(
+                    f"{m.upper()} peak {_f(e['peak_power_W'][i].mean, 0)} W, RMS "
+                    f"{_f(e['rms_power_W'][i].mean, 1)} W"
+                )
+            lines.append(
+                f"- Actuator power of the ATID (r = {_g(r)} kg): "
+                + "; ".join(pw)
+                + f" (exact linear RMS {_f(comp.exact_rms[i]['rms_power_W'], 1)} W)."
+            )
     lines.append("")
     return lines, facts
 
@@ -252,14 +298,18 @@ def _study_section(study, res, figs: dict[str, str], p) -> tuple[list[str], dict
     from ..studies import RATIO_METRICS
 
     ref = "linear" if res.reference_model == "linear" else "SF"
-    lines = [f"## Study {study.number} — {study.title.lower()} `{study.param}` "
-             f"({study.model.upper()} / {ref})", ""]
+    lines = [
+        f"## Study {study.number} — {study.title.lower()} `{study.param}` ({study.model.upper()} / {ref})",
+        "",
+    ]
     lines += [f"![ratio]({figs['ratio']})", "", f"![characteristics]({figs['characteristics']})", ""]
     ratio = res.ratio()
-    lines += [f"| {study.symbol} ({study.unit}) | RMS body acc. ratio [95 % CI] "
-              f"| RMS tyre load ratio [95 % CI] | {study.model.upper()} RMS body acc. (m/s²) "
-              f"| {study.model.upper()} RMS / peak power (W) |",
-              "| --- | --- | --- | --- | --- |"]
+    lines += [
+        f"| {study.symbol} ({study.unit}) | RMS body acc. ratio [95 % CI] "
+        f"| RMS tyre load ratio [95 % CI] | {study.model.upper()} RMS body acc. (m/s²) "
+        f"| {study.model.upper()} RMS / peak power (W) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     mets = res.estimates("model")
     for i, v in enumerate(res.values):
         mark = " (listed)" if any(v == c for c in study.characteristic_values) else ""
@@ -282,16 +332,19 @@ def _study_section(study, res, figs: dict[str, str], p) -> tuple[list[str], dict
         f"{_ci(ratio['rms_tire_load_N'][res.index_of(v)])}"
         for v in study.characteristic_values
     )
-    lines.append(f"- Ratios (body acceleration / tyre load) at the listed values of {study.symbol}: "
-                 f"{listed}.")
+    lines.append(
+        f"- Ratios (body acceleration / tyre load) at the listed values of {study.symbol}: {listed}."
+    )
     for k, word in zip(RATIO_METRICS, ("body acceleration", "tyre load"), strict=True):
         d_nom = _paired(rps[k][j_nom], rps[k][i0])
         d_max = _paired(rps[k][imax], rps[k][i0])
         facts[k] = {
             "ratio": [e.mean for e in ratio[k]],
             "ci95": [list(e.ci95) for e in ratio[k]],
-            "effect_nominal": d_nom.mean, "effect_nominal_ci95": list(d_nom.ci95),
-            "effect_max": d_max.mean, "effect_max_ci95": list(d_max.ci95),
+            "effect_nominal": d_nom.mean,
+            "effect_nominal_ci95": list(d_nom.ci95),
+            "effect_max": d_max.mean,
+            "effect_max_ci95": list(d_max.ci95),
         }
         lines.append(
             f"- {word.capitalize()} ratio: from {study.symbol} = {_g(res.values[i0])} to {_g(v_nom)} "
@@ -333,23 +386,34 @@ def _characteristic_facts(study, res, facts) -> list[str]:
         g_r, f_r = _peak(ref, key)
         m = (ref.f_hz >= 0.5) & (ref.f_hz <= 3.0)
         i_ex = int(np.argmax(ex[key][m]))
-        facts[f"peak_{key}"] = {"model": peaks, "reference": [g_r, f_r],
-                                "exact": [float(ex[key][m][i_ex]), float(ref.f_hz[m][i_ex])]}
+        facts[f"peak_{key}"] = {
+            "model": peaks,
+            "reference": [g_r, f_r],
+            "exact": [float(ex[key][m][i_ex]), float(ref.f_hz[m][i_ex])],
+        }
         out.append(
-            f"- Body-mode peak of the {word} characteristic (H1, 0.5–3 Hz): " + "; ".join(parts)
+            f"- Body-mode peak of the {word} characteristic (H1, 0.5–3 Hz): "
+            + "; ".join(parts)
             + f"; reference {res.reference_model.upper()} {_f(g_r, 1)} at {_f(f_r, 1)} Hz"
-            + (f", exact linear {_f(float(ex[key][m][i_ex]), 1)} at {_f(float(ref.f_hz[m][i_ex]), 1)} Hz"
-               if res.reference_model == "linear" else "") + "."
+            + (
+                f", exact linear {_f(float(ex[key][m][i_ex]), 1)} at {_f(float(ref.f_hz[m][i_ex]), 1)} Hz"
+                if res.reference_model == "linear"
+                else ""
+            )
+            + "."
         )
     if study.zoom_hz:
         j = int(np.argmin(np.abs(ref.f_hz - 1.5)))
         vals = ", ".join(
             f"{_f(float(res.frf.select(res.index_of(v)).gain['body_acc_m_s2'][j]), 2)} "
-            f"({study.symbol} = {_g(v)})" for v in study.characteristic_values
+            f"({study.symbol} = {_g(v)})"
+            for v in study.characteristic_values
         )
-        out.append(f"- Magnified view: the body-acceleration gain at {_f(float(ref.f_hz[j]), 1)} Hz is "
-                   f"{vals}; "
-                   f"exact linear {_f(float(ex['body_acc_m_s2'][j]), 2)}.")
+        out.append(
+            f"- Magnified view: the body-acceleration gain at {_f(float(ref.f_hz[j]), 1)} Hz is "
+            f"{vals}; "
+            f"exact linear {_f(float(ex['body_acc_m_s2'][j]), 2)}."
+        )
     return out
 
 
@@ -373,12 +437,114 @@ def _resolved(ci) -> bool:
     return all(math.isfinite(c) for c in ci) and (ci[0] > 0 or ci[1] < 0)
 
 
+NEGLIGIBLE = 0.005  # a change of a ratio below this (0.5 %) is called negligible
+
+
+def _summary(comp_facts: dict | None, study_facts: dict, asm_facts: dict | None, studies: dict) -> list[str]:
+    """The headline findings, each sentence formatted from the results."""
+    lines = ["## Findings in brief", ""]
+    if comp_facts:
+        for r in (300, 0):
+            parts = []
+            for m in ("sf", "pf"):
+                f = comp_facts.get(f"{m}_r{r:g}")
+                if f:
+                    parts.append(
+                        f"the {m.upper()} actuator raises the RMS body acceleration by "
+                        f"{_pct(f['body'] - 1)} [{_pct(f['body_ci95'][0] - 1)}, "
+                        f"{_pct(f['body_ci95'][1] - 1)}] "
+                        f"and the RMS tyre load by {_pct(f['tyre'] - 1)}"
+                    )
+            if parts:
+                what = "ATID (r = 300 kg)" if r else "passive TID (r = 0)"
+                lines.append(
+                    f"- Against the ideal inerter, for the {what} with every nonlinearity at its "
+                    f"paper value: " + "; ".join(parts) + "."
+                )
+        red = [(m, comp_facts.get(f"{m}_reduction_r300")) for m in ("linear", "sf", "pf")]
+        red = [(m, v) for m, v in red if v]
+        if red:
+            lines.append(
+                "- The active compensation (r = 300 kg) lowers the RMS body acceleration of the passive "
+                "TID by "
+                + ", ".join(
+                    f"{_f(100 * v[0], 1)} % ({m.upper() if m != 'linear' else 'linear'})" for m, v in red
+                )
+                + "."
+            )
+    rows = [(studies[k], f) for k, f in study_facts.items()]
+    if rows:
+
+        def eff(r, which, key="rms_body_acc_m_s2"):
+            x = r[1][key][which]
+            return abs(x) if math.isfinite(x) else -1.0
+
+        ranked = sorted(rows, key=lambda r: -eff(r, "effect_nominal"))
+        top = ranked[0]
+        b = top[1]["rms_body_acc_m_s2"]
+        text = (
+            f"- The dominant nonlinearity is the {top[0].title.lower()}: going from 0 to its paper value "
+            f"({_g(top[1]['nominal_value'])} {top[0].unit}) changes the body-acceleration ratio by "
+            f"{_dci(b['effect_nominal'], b['effect_nominal_ci95'])}"
+        )
+        if len(ranked) > 1 and eff(ranked[1], "effect_nominal") > 0:
+            nxt = ranked[1]
+            text += (
+                f", {eff(top, 'effect_nominal') / eff(nxt, 'effect_nominal'):.1f} times the next, the "
+                f"{nxt[0].title.lower()} ({_d(nxt[1]['rms_body_acc_m_s2']['effect_nominal'])})"
+            )
+        lines.append(text + ".")
+        ranked_max = sorted(rows, key=lambda r: -eff(r, "effect_max"))
+        top = ranked_max[0]
+        b = top[1]["rms_body_acc_m_s2"]
+        lines.append(
+            f"- Over the swept ranges the largest effect is the {top[0].title.lower()}: up to "
+            f"{_g(max(top[1]['values']))} {top[0].unit} it changes the body-acceleration ratio by "
+            f"{_dci(b['effect_max'], b['effect_max_ci95'])}."
+        )
+        small = [
+            r
+            for r in rows
+            if max(eff(r, "effect_nominal"), eff(r, "effect_nominal", "rms_tire_load_N")) < NEGLIGIBLE
+        ]
+        if small:
+            lines.append(
+                f"- Negligible at the paper's values (both ratios change by less than {NEGLIGIBLE:g}): "
+                + ", ".join(
+                    f"{r[0].title.lower()} ({_d(r[1]['rms_body_acc_m_s2']['effect_nominal'])})" for r in small
+                )
+                + "."
+            )
+        flat = [
+            r for r in rows if max(eff(r, "effect_max"), eff(r, "effect_max", "rms_tire_load_N")) < NEGLIGIBLE
+        ]
+        if flat:
+            lines.append(
+                "- Negligible over the whole swept range: "
+                + ", ".join(
+                    f"{r[0].title.lower()} (up to {_g(max(r[1]['values']))} {r[0].unit}: "
+                    f"{_d(r[1]['rms_body_acc_m_s2']['effect_max'])})"
+                    for r in flat
+                )
+                + "."
+            )
+    if asm_facts:
+        worst = max(asm_facts.items(), key=lambda kv: max(kv[1].values()))
+        lines.append(
+            f"- The assumed parameters of MODEL.md §3 move the ratios little: at most "
+            f"{_d(max(worst[1].values()))} (`{worst[0]}`) over the ranges tried."
+        )
+    lines.append("")
+    return lines
+
+
 def _dominance(study_facts: dict, studies: dict) -> list[str]:
     rows = [(studies[key], f) for key, f in study_facts.items()]
     if not rows:
         return []
     lines = [
-        "## Which nonlinearity dominates", "",
+        "## Which nonlinearity dominates",
+        "",
         "Change of the ratio when one nonlinearity goes from 0 to its paper value (the listed value "
         "nearest Table 2) and to the top of its range, the other nonlinearities staying at their paper "
         "values; mean [95 % CI] of the per-seed change (screw studies: SF / linear; gear studies: PF / SF).",
@@ -402,6 +568,7 @@ def _dominance(study_facts: dict, studies: dict) -> list[str]:
     measures = (("rms_body_acc_m_s2", "RMS body acceleration"), ("rms_tire_load_N", "RMS tyre load"))
     for label, which in cases:
         for key, word in measures:
+
             def size(r, key=key, which=which):
                 x = r[1][key][which]
                 return abs(x) if math.isfinite(x) else -1.0
@@ -409,51 +576,85 @@ def _dominance(study_facts: dict, studies: dict) -> list[str]:
             ranked = sorted(rows, key=lambda r: -size(r))
             top, second = ranked[0], (ranked[1] if len(ranked) > 1 else None)
             e_top = top[1][key]
-            text = (f"- {label.capitalize()}, the largest change of the {word} ratio comes from the "
-                    f"{top[0].title.lower()}: {_dci(e_top[which], e_top[which + '_ci95'])}")
+            text = (
+                f"- {label.capitalize()}, the largest change of the {word} ratio comes from the "
+                f"{top[0].title.lower()}: {_dci(e_top[which], e_top[which + '_ci95'])}"
+            )
             if not _resolved(e_top[which + "_ci95"]):
                 text += " — not resolved by this Monte-Carlo size (the interval contains 0)"
             elif second is not None and math.isfinite(second[1][key][which]) and second[1][key][which] != 0:
                 fac = abs(e_top[which]) / abs(second[1][key][which])
-                text += (f", {fac:.1f} times the next one, the {second[0].title.lower()} "
-                         f"({_d(second[1][key][which])})")
+                text += (
+                    f", {fac:.1f} times the next one, the {second[0].title.lower()} "
+                    f"({_d(second[1][key][which])})"
+                )
             lines.append(text + ".")
-        order = ", ".join(f"{r[0].title.lower()} {_d(r[1]['rms_body_acc_m_s2'][which])}"
-                          for r in sorted(rows, key=lambda r: -abs(r[1]["rms_body_acc_m_s2"][which])
-                                          if math.isfinite(r[1]["rms_body_acc_m_s2"][which]) else 1.0))
+        order = ", ".join(
+            f"{r[0].title.lower()} {_d(r[1]['rms_body_acc_m_s2'][which])}"
+            for r in sorted(
+                rows,
+                key=lambda r: (
+                    -abs(r[1]["rms_body_acc_m_s2"][which])
+                    if math.isfinite(r[1]["rms_body_acc_m_s2"][which])
+                    else 1.0
+                ),
+            )
+        )
         lines.append(f"  Order of the body-acceleration changes {label}: {order}.")
     lines.append("")
     return lines
 
 
-def _assumption_section(results: list, figs: dict[str, str]) -> list[str]:
+def _default_index(res) -> int:
+    """Index of the swept value equal (or nearest) to the config's value of the parameter."""
+    return res.index_of(float(_getter_value(res.params, res.param)))
+
+
+def _assumption_section(results: list, figs: dict[str, str]) -> tuple[list[str], dict]:
     if not results:
-        return []
-    lines = ["## Dependence on the assumed parameters (MODEL.md §3)", "",
-             "Each [assumed] parameter swept over three values around its default, the others at "
-             "their defaults; ratios as in the studies (SF / linear for screw and smoothing "
-             "parameters, PF / SF for mesh parameters).", "",
-             f"![assumptions]({figs['assumptions']})", "",
-             "| parameter | value | RMS body acc. ratio [95 % CI] | RMS tyre load ratio [95 % CI] |",
-             "| --- | --- | --- | --- |"]
+        return [], {}
+    lines = [
+        "## Dependence on the assumed parameters (MODEL.md §3)",
+        "",
+        "Each [assumed] parameter swept over three values around its default, the others at "
+        "their defaults; ratios as in the studies (SF / linear for screw and smoothing "
+        "parameters, PF / SF for mesh parameters), and their paired per-seed change from the "
+        "default value.",
+        "",
+        f"![assumptions]({figs['assumptions']})",
+        "",
+        "| parameter | value | RMS body acc. ratio [95 % CI] | Δ from default | "
+        "RMS tyre load ratio [95 % CI] | Δ from default |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     spans = []
+    facts = {}
     for res in results:
-        ratio = res.ratio()
+        ratio, rps = res.ratio(), res.ratio_per_seed
+        i_def = _default_index(res)
+        worst = {}
         for i, v in enumerate(res.values):
-            lines.append(f"| `{res.param}` ({res.model.upper()}) | {_g(v)} "
-                         f"| {_ci(ratio['rms_body_acc_m_s2'][i])} "
-                         f"| {_ci(ratio['rms_tire_load_N'][i])} |")
-        rb = [e.mean for e in ratio["rms_body_acc_m_s2"]]
-        rt = [e.mean for e in ratio["rms_tire_load_N"]]
-        spans.append((res, max(rb) - min(rb), max(rt) - min(rt)))
+            cells = [f"`{res.param}` ({res.model.upper()})", _g(v) + (" (default)" if i == i_def else "")]
+            for k in ("rms_body_acc_m_s2", "rms_tire_load_N"):
+                d = _paired(rps[k][i], rps[k][i_def])
+                cells += [_ci(ratio[k][i]), "—" if i == i_def else _dci(d.mean, d.ci95)]
+                if i != i_def and math.isfinite(d.mean):
+                    worst[k] = max(worst.get(k, 0.0), abs(d.mean))
+            lines.append("| " + " | ".join(cells) + " |")
+        facts[res.param] = {k: worst.get(k, float("nan")) for k in ("rms_body_acc_m_s2", "rms_tire_load_N")}
+        spans.append(
+            (res, worst.get("rms_body_acc_m_s2", float("nan")), worst.get("rms_tire_load_N", float("nan")))
+        )
     lines.append("")
-    spans.sort(key=lambda s: -s[1])
+    spans.sort(key=lambda s: -max(s[1], s[2]))
     for res, sb, st in spans:
-        lines.append(f"- `{res.param}` over {_g(res.values.min())}–{_g(res.values.max())}: the "
-                     "body-acceleration "
-                     f"ratio spans {_f(sb)}, the tyre-load ratio {_f(st)}.")
+        lines.append(
+            f"- `{res.param}` over {_g(res.values.min())}–{_g(res.values.max())}: the ratios move "
+            f"by at most {_d(sb)} (body acceleration) and {_d(st)} (tyre load) from their "
+            "values at the default."
+        )
     lines.append("")
-    return lines
+    return lines, facts
 
 
 def _assumptions_figure(results: list):
@@ -463,23 +664,42 @@ def _assumptions_figure(results: list):
     from ..studies import RATIO_METRICS
 
     n = len(results)
-    fig = Figure(figsize=(3.4 * n, 3.6), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(1, n))
-    for ax, res in zip(axes, results, strict=True):
-        ratio = res.ratio()
-        for k, color in zip(RATIO_METRICS, ("tab:blue", "tab:orange"), strict=True):
-            m = np.array([e.mean for e in ratio[k]])
-            lo = np.array([e.ci95[0] for e in ratio[k]])
-            hi = np.array([e.ci95[1] for e in ratio[k]])
-            ax.errorbar(res.values, m, yerr=[m - lo, hi - m], fmt="o-", color=color, capsize=3,
-                        label=LABELS[k].replace("RMS ", ""))
+    cols = min(3, n)
+    rows = math.ceil(n / cols)
+    fig = Figure(figsize=(4.2 * cols, 3.4 * rows), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(rows, cols)).ravel()
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    for ax, res in zip(axes, results, strict=False):
+        rps = res.ratio_per_seed
+        i_def = _default_index(res)
+        for k, color, dx in zip(RATIO_METRICS, ("tab:blue", "tab:orange"), (0.97, 1.03), strict=True):
+            ds = [_paired(rps[k][i], rps[k][i_def]) for i in range(len(res.values))]
+            m = np.array([d.mean if i != i_def else 0.0 for i, d in enumerate(ds)])
+            lo = np.array([d.ci95[0] if i != i_def else 0.0 for i, d in enumerate(ds)])
+            hi = np.array([d.ci95[1] if i != i_def else 0.0 for i, d in enumerate(ds)])
+            ax.errorbar(
+                res.values * dx,
+                m,
+                yerr=[m - lo, hi - m],
+                fmt="o-",
+                color=color,
+                capsize=3,
+                label=LABELS[k].replace("RMS ", ""),
+            )
         ax.set_xscale("log")
-        ax.axhline(1.0, color="k", lw=0.8, ls=":")
-        ax.set_xlabel(res.param, fontsize=8)
-        ax.set_ylabel(f"ratio {res.model.upper()} / {'linear' if res.reference_model == 'linear' else 'SF'}")
+        ax.set_xticks(res.values, [_g(v) for v in res.values])
+        ax.minorticks_off()
+        ax.axhline(0.0, color="k", lw=0.8, ls=":")
+        ax.set_xlabel(res.param, fontsize=9)
+        ref = "linear" if res.reference_model == "linear" else "SF"
+        ax.set_ylabel(f"Δ ratio {res.model.upper()} / {ref} from default", fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    fig.suptitle(f"Sensitivity of the ratios to the assumed parameters ({len(results[0].seeds)} seeds)")
+    fig.suptitle(
+        "Change of the ratios with the assumed parameters (paired per seed, 95 % CI; "
+        f"{len(results[0].seeds)} seeds)"
+    )
     return fig
 
 
@@ -491,16 +711,23 @@ def _solver_check(settings: Settings) -> tuple[list[str], dict]:
     chk = settings.solver_check
     lines = ["## Solver cross-check", ""]
     facts = {}
-    base = [*settings.overrides, *settings.user_overrides, f"solver.seeds={int(chk.get('seeds', 1))}",
-            f"solver.duration_s={float(chk.get('duration_s', 2.0))!r}",
-            f"solver.transient_s={float(chk.get('transient_s', 0.5))!r}"]
+    base = [
+        *settings.overrides,
+        *settings.user_overrides,
+        f"solver.seeds={int(chk.get('seeds', 1))}",
+        f"solver.duration_s={float(chk.get('duration_s', 2.0))!r}",
+        f"solver.transient_s={float(chk.get('transient_s', 0.5))!r}",
+    ]
     from ..config import load_config
 
     p = load_config(settings.config, base)
     ref_method = chk.get("reference_method", "kvaerno5")
-    rows = ["| model | report solver | reference solver | rel. diff. RMS body acc. "
-            "| rel. diff. RMS tyre load "
-            "| steps (report / reference) |", "| --- | --- | --- | --- | --- | --- |"]
+    rows = [
+        "| model | report solver | reference solver | rel. diff. RMS body acc. "
+        "| rel. diff. RMS tyre load "
+        "| steps (report / reference) |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     for model in chk.get("models", ["sf", "pf"]):
         a = run_monte_carlo(model, p)
         p_ref = eqx.tree_at(lambda q: q.solver, p, _replace_solver(p.solver, ref_method))
@@ -509,11 +736,17 @@ def _solver_check(settings: Settings) -> tuple[list[str], dict]:
         dt = float(np.max(np.abs(a.metrics["rms_tire_load_N"] / b.metrics["rms_tire_load_N"] - 1)))
         sa, sb = float(np.median(a.run.num_steps)), float(np.median(b.run.num_steps))
         facts[model] = {"body": db, "tyre": dt, "steps": [sa, sb], "run_s": [a.run_s, b.run_s]}
-        rows.append(f"| {model} | {p.solver.method} | {ref_method} | {db:.1e} | {dt:.1e} "
-                    f"| {sa:.0f} / {sb:.0f} |")
-    lines += [f"Short runs ({p.solver.seeds} seed x {p.solver.duration_s:g} s, transient "
-              f"{p.solver.transient_s:g} s, rtol {p.solver.rtol:g}, atol {p.solver.atol:g}) of the report's "
-              f"solver against {ref_method}:", "", *rows, ""]
+        rows.append(
+            f"| {model} | {p.solver.method} | {ref_method} | {db:.1e} | {dt:.1e} | {sa:.0f} / {sb:.0f} |"
+        )
+    lines += [
+        f"Short runs ({p.solver.seeds} seed x {p.solver.duration_s:g} s, transient "
+        f"{p.solver.transient_s:g} s, rtol {p.solver.rtol:g}, atol {p.solver.atol:g}) of the report's "
+        f"solver against {ref_method}:",
+        "",
+        *rows,
+        "",
+    ]
     return lines, facts
 
 
@@ -541,28 +774,44 @@ def run(args: argparse.Namespace) -> int:
     # --set may have changed the run length: the sizes reported are those of the runs
     settings.duration_s, settings.transient_s = p.solver.duration_s, p.solver.transient_s
     settings.segment_s = min(settings.segment_cfg_s, p.solver.duration_s - p.solver.transient_s)
-    kw = dict(chunk=settings.chunk, workers=settings.workers, progress=settings.progress,
-              raise_on_failure=False, segment_s=settings.segment_s)
+    kw = dict(
+        chunk=settings.chunk,
+        workers=settings.workers,
+        progress=settings.progress,
+        raise_on_failure=False,
+        segment_s=settings.segment_s,
+    )
     body: list[str] = []
-    results_json: dict = {"settings": {
-        "seeds": settings.seeds, "duration_s": settings.duration_s, "transient_s": settings.transient_s,
-        "segment_s": settings.segment_s, "overrides": settings.overrides + settings.user_overrides,
-        "config": settings.config,
-        "report_config": str(settings.path), "scale": settings.scale,
-    }}
+    results_json: dict = {
+        "settings": {
+            "seeds": settings.seeds,
+            "duration_s": settings.duration_s,
+            "transient_s": settings.transient_s,
+            "segment_s": settings.segment_s,
+            "overrides": settings.overrides + settings.user_overrides,
+            "config": settings.config,
+            "report_config": str(settings.path),
+            "scale": settings.scale,
+        }
+    }
     timings: dict[str, float] = {}
     study_facts: dict = {}
+    comp_facts: dict | None = None
+    asm_facts: dict | None = None
     failures: list[str] = []
     seeds = np.arange(p.solver.first_seed, p.solver.first_seed + settings.seeds)
 
     if "comparison" in settings.studies:
         t0 = time.perf_counter()
         comp = compare_models(p, seeds, **{k: v for k, v in kw.items()})
-        figs = {"characteristics": "figures/study1_characteristics.png",
-                "bars": "figures/study1_measures.png"}
+        figs = {
+            "characteristics": "figures/study1_characteristics.png",
+            "bars": "figures/study1_measures.png",
+        }
         plots.save_figure(plots.comparison_characteristics_figure(comp), out / figs["characteristics"])
         plots.save_figure(plots.comparison_bars_figure(comp), out / figs["bars"])
         lines, facts = _comparison_section(comp, figs)
+        comp_facts = facts
         body += lines
         results_json["comparison"] = {**comp.to_json(include_frf=False), "facts": facts}
         failures += comp.failures
@@ -575,8 +824,10 @@ def run(args: argparse.Namespace) -> int:
         st = STUDIES[key]
         t0 = time.perf_counter()
         res = run_study(st, p, seeds, **kw)
-        figs = {"ratio": f"figures/study{st.number}_{key}_ratio.png",
-                "characteristics": f"figures/study{st.number}_{key}_characteristics.png"}
+        figs = {
+            "ratio": f"figures/study{st.number}_{key}_ratio.png",
+            "characteristics": f"figures/study{st.number}_{key}_characteristics.png",
+        }
         plots.save_figure(plots.ratio_figure(res, st), out / figs["ratio"])
         plots.save_figure(plots.characteristics_figure(res, None, st), out / figs["characteristics"])
         _write_text_atomic(out / "figures" / f"study{st.number}_{key}.csv", sweep_csv(res))
@@ -598,8 +849,12 @@ def run(args: argparse.Namespace) -> int:
             asm_results.append(sweep(model, p, param, vals, a_seeds, **kw))
         figs = {"assumptions": "figures/assumptions_ratio.png"}
         plots.save_figure(_assumptions_figure(asm_results), out / figs["assumptions"])
-        body += _assumption_section(asm_results, figs)
-        results_json["assumptions"] = [r.to_json(include_frf=False) for r in asm_results]
+        lines, asm_facts = _assumption_section(asm_results, figs)
+        body += lines
+        results_json["assumptions"] = {
+            "sweeps": [r.to_json(include_frf=False) for r in asm_results],
+            "facts": asm_facts,
+        }
         for r in asm_results:
             failures += r.failures
         timings["assumptions"] = time.perf_counter() - t0
@@ -620,25 +875,41 @@ def run(args: argparse.Namespace) -> int:
     results_json["failures"] = failures
     results_json["provenance"] = provenance(p)
     write_json_atomic(fig_dir / "report_results.json", results_json)
-    text = _header(settings, p, timings, failures, _command(args)) + body + _footer(settings)
+    summary = _summary(comp_facts, study_facts, asm_facts, STUDIES)
+    text = _header(settings, p, timings, failures, _command(args)) + summary + body + _footer(settings)
     _write_text_atomic(out / "REPORT.md", "\n".join(text) + "\n")
     print(f"wrote {out / 'REPORT.md'} ({total:.0f} s wall, {cpu_s:.0f} s CPU)")
     return 0
 
 
+def _loadavg() -> str:
+    try:
+        return f"{os.getloadavg()[1]:.1f}"
+    except OSError:
+        return "n/a"
+
+
 def _command(args: argparse.Namespace) -> str:
     """The command line that reproduces this report."""
     parts = ["python -m atid_jax report", f"--out {args.out}"]
-    for flag, value in (("--config", args.config), ("--report-config", args.report_config),
-                        ("--seeds", args.seeds), ("--duration", args.duration), ("--studies", args.studies),
-                        ("--workers", args.workers)):
+    for flag, value in (
+        ("--config", args.config),
+        ("--report-config", args.report_config),
+        ("--seeds", args.seeds),
+        ("--duration", args.duration),
+        ("--studies", args.studies),
+        ("--workers", args.workers),
+    ):
         if value is not None:
             parts.append(f"{flag} {value}")
     if args.scale != 1.0:
         parts.append(f"--scale {args.scale:g}")
     parts += [f"--set {o}" for o in args.overrides]
-    parts += [f for f, on in (("--no-assumptions", args.no_assumptions),
-                              ("--no-solver-check", args.no_solver_check)) if on]
+    parts += [
+        f
+        for f, on in (("--no-assumptions", args.no_assumptions), ("--no-solver-check", args.no_solver_check))
+        if on
+    ]
     return " ".join(parts)
 
 
@@ -666,8 +937,10 @@ def _header(settings: Settings, p, timings, failures, cmd: str) -> list[str]:
         f"- Each study is one compiled program (vmap over values x seeds) run in chunks of "
         f"{settings.chunk} values on {settings.workers} thread(s). Time of this run: "
         f"{timings['total_wall_s'] / 60:.1f} min wall, {timings['total_cpu_s'] / 60:.1f} min CPU on "
-        f"{os.cpu_count()} cores ({platform.machine()}); per study: "
-        + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items() if not k.startswith("total")) + ".",
+        f"{os.cpu_count()} cores ({platform.machine()}, load average {_loadavg()} at the end, other "
+        "processes included: wall time above CPU time means the cores were shared); per study: "
+        + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items() if not k.startswith("total"))
+        + ".",
     ]
     if failures:
         lines.append(f"- **{len(failures)} solver failure(s)** — reported in the studies below.")

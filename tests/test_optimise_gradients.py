@@ -1,0 +1,139 @@
+"""Gradient correctness of the optimisation objective through the diffrax solve.
+
+The JAX gradient of the augmented Lagrangian -- the function the optimiser descends, i.e. the
+cost J plus every constraint margin -- is compared with central finite differences for each
+design variable, in the normalised coordinates the optimiser uses, at a design where the
+nonlinearities are active: Coulomb friction with sticking, a clearance of 5 um (crossed by the
+contact force, through the smoothed dead-zone), and the motor torque near its smooth limit.
+
+Tolerance, and why: the reverse-mode gradient is the exact derivative of the discrete solve with
+its step sizes frozen (diffrax stops gradients through the step-size controller); central
+differences also see the step-size changes, whose effect on J is O(rtol) = 1e-9 here, i.e. a
+gradient error ~ rtol / h = 1e-5 with h = 1e-4, and a truncation error O(h^2) ~ 1e-8. Both are
+far below the tolerance |g_AD - g_FD| <= 1e-4 |g_FD| + 1e-5 max|g| (1e-5 of the largest
+component covers variables with almost no effect, such as a clearance deep inside the
+dead-zone's linear range). A loose solver (rtol 1e-4 as in the configs) would need h ~ 1e-2 and
+a 1e-2 tolerance, which could hide a wrong sign in a small component.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import atid_jax  # noqa: F401  (float64)
+from optimise.loop import Interrupted
+from optimise.problem import Problem
+from optimise.run import optimise
+from optimise.settings import load_settings
+
+REPO = Path(__file__).resolve().parents[1]
+QUICK = REPO / "configs" / "optimise_quick.toml"
+
+SF_DESIGN = {
+    "screw.lead_m": {"low": 0.004, "high": 0.02, "scale": "log", "init": 0.008},
+    "screw.static_friction_Nm": {"low": 0.02, "high": 0.5, "scale": "log", "init": 0.3},
+    "screw.viscous_friction_Nms": {"low": 6.8e-4, "high": 1e-2, "scale": "log", "init": 1.5e-3},
+    "screw.clearance_m": {"low": 1e-8, "high": 2e-5, "scale": "log", "init": 5e-6},
+    "control.r_kg": {"low": 0.0, "high": 2500.0, "scale": "linear", "init": 1200.0},
+    "tid.tuned_damping_Ns_m": {"low": 200.0, "high": 3000.0, "scale": "log", "init": 747.0},
+}
+
+
+def tiny(tmp_path, model="sf", design=None, **over):
+    ov = {
+        "optimise.base": str(REPO / "configs" / "paper.toml"),
+        "optimise.model": model,
+        "optimise.out": str(tmp_path / "out"),
+        "optimise.seeds": 1,
+        "optimise.validation_seeds": 1,
+        "solver.duration_s": 0.5,
+        "solver.transient_s": 0.1,
+        "solver.rtol": 1e-9,
+        "solver.atol": 1e-11,
+        "solver.save_rate_hz": 200.0,
+        "solver.max_steps": 200000,
+        "design": design or SF_DESIGN,
+        # smaller widths than the defaults, so that the test sees sharp (but smooth) switching
+        "smoothing.screw_speed_width_rad_s": 0.2,
+        "smoothing.contact_force_width_N": 0.5,
+        # the road is rougher than class B so that the half-second run crosses the clearance
+        "road.iso_class": "D",
+    }
+    ov.update(over)
+    return load_settings(QUICK, ov)
+
+
+def _check_fd(problem: Problem, h: float = 1e-4) -> None:
+    u = problem.space.u0()
+    m = len(problem.constraints)
+    lam = np.full(m, 1.0)  # every constraint's margin enters L (weight ~ lambda)
+    rho = 1e-3
+    w = problem.weights()
+    vg = problem.compiled_value_and_grad(u[None], lam[None], rho, w)
+    (L, aux), g = vg(jnp.asarray(u[None]), jnp.asarray(lam[None]), jnp.asarray(rho, dtype=jnp.float64),
+                     jnp.asarray(w), problem.roads, problem.base)
+    assert bool(np.asarray(aux["ok"])[0])
+    g = np.asarray(g)[0]
+    assert np.all(np.isfinite(g))
+
+    def lagrangian(aux_np, i):
+        gt = aux_np["margins"][i] - problem.safety
+        pen = np.sum(np.maximum(0.0, lam - rho * gt) ** 2 - lam**2) / (2 * rho)
+        return aux_np["objective"][i] + pen
+
+    fd = np.zeros_like(g)
+    for j in range(problem.space.size):
+        e = np.zeros_like(u)
+        e[j] = h
+        us = np.stack([u + e, u - e])
+        aux2, _ = problem.forward(jnp.asarray(us), jnp.asarray(np.repeat(w, 2, axis=0)), problem.roads,
+                                  problem.base)
+        aux2 = {k: np.asarray(v) for k, v in aux2.items() if k in ("objective", "margins", "ok")}
+        assert aux2["ok"].all()
+        fd[j] = (lagrangian(aux2, 0) - lagrangian(aux2, 1)) / (2 * h)
+    # the FD of the same forward program at u reproduces L (consistency of the two programs)
+    tol = 1e-4 * np.abs(fd) + 1e-5 * np.max(np.abs(fd))
+    report = "\n".join(f"{n:28s} AD {a:+.8e} FD {b:+.8e}" for n, a, b in zip(problem.space.names, g, fd,
+                                                                              strict=True))
+    assert np.all(np.abs(g - fd) <= tol), report
+    # every variable matters at this design (a zero gradient would make the check vacuous)
+    assert np.all(np.abs(fd) > 1e-6), report
+
+
+@pytest.fixture(scope="module")
+def sf_problem(tmp_path_factory):
+    # iterations and checkpoints do not change the compiled program; the resume test uses them
+    return Problem(tiny(tmp_path_factory.mktemp("sf"), **{"optimiser.iterations": 5,
+                                                          "optimiser.checkpoint_every": 2}))
+
+
+def test_sf_gradient_matches_central_differences(sf_problem):
+    _check_fd(sf_problem)
+
+
+def test_sf_resume_is_bitwise_identical(sf_problem, tmp_path):
+    """Resume through the real diffrax path: interrupt after 3 iterations, continue, compare."""
+    s, pb = sf_problem.s, sf_problem
+    kw = dict(progress=False, figures=False, log=lambda m: None, problem=pb)
+    full = optimise(s, tmp_path / "a", **kw)
+    with pytest.raises(Interrupted):
+        optimise(s, tmp_path / "b", stop_after=3, **kw)
+    res = optimise(s, tmp_path / "b", resume=True, **kw)
+    assert res["history"] == full["history"]
+    assert res["optimum"] == full["optimum"]
+    assert res["compiled_programs"]["value_and_grad"] == 1
+
+
+@pytest.mark.slow
+def test_pf_gear_friction_gradient(tmp_path):
+    """The planetary flywheel's gear viscous friction (pf only) through the same check."""
+    design = {
+        "gear.viscous_friction_Nms": {"low": 1.4e-5, "high": 1.4e-3, "scale": "log", "init": 5e-4},
+        "screw.lead_m": {"low": 0.004, "high": 0.02, "scale": "log", "init": 0.01},
+        "control.r_kg": {"low": 0.0, "high": 2500.0, "scale": "linear", "init": 600.0},
+    }
+    _check_fd(Problem(tiny(tmp_path, model="pf", design=design, **{"solver.duration_s": 0.3})))
