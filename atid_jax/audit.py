@@ -13,7 +13,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import diffrax as dfx
-import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -58,5 +57,3 @@ def energy_balance(model: str, p: Params, road: RoadSignal, ts) -> Balance:
     e0 = stored_energy(model, 0.0, y0[:n], p, road)
     return Balance(jnp.asarray(ts), e - e0, e_in, e_diss)
 
-
-energy_balance_jit = jax.jit(energy_balance, static_argnums=0)

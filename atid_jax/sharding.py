@@ -46,6 +46,7 @@ __all__ = [
     "total_devices",
     "mesh_key",
     "padded_size",
+    "per_device_minimum",
     "pad_to_devices",
     "trim",
     "process_block",
@@ -87,26 +88,39 @@ def mesh_key(mesh: Mesh | None = None) -> tuple:
     return (tuple(int(d.id) for d in mesh.devices.flat), tuple(mesh.axis_names))
 
 
-def padded_size(n: int, n_devices: int) -> int:
-    """Smallest multiple of `n_devices` that is >= n (and >= n_devices)."""
-    if n_devices < 1:
-        raise ValueError(f"n_devices must be >= 1, got {n_devices}")
-    return max(1, -(-int(n) // n_devices)) * n_devices
+def padded_size(n: int, n_devices: int, min_per_device: int = 1) -> int:
+    """Smallest multiple of `n_devices` that is >= n and >= n_devices * min_per_device."""
+    if n_devices < 1 or min_per_device < 1:
+        raise ValueError(f"n_devices and min_per_device must be >= 1, got {n_devices}, {min_per_device}")
+    return max(min_per_device, -(-int(n) // n_devices)) * n_devices
 
 
-def pad_to_devices(x, axis: int = 0, n_devices: int | None = None):
+def per_device_minimum(n: int) -> int:
+    """The least batch per device that keeps results bit-for-bit those of one device: 2 when
+    the whole batch has 2 or more elements, else 1.
+
+    XLA compiles a vmap over a batch of 1 differently from one over a larger batch (size-1
+    axes are simplified away, so fusion and vectorisation change); the rounding then differs
+    by an ulp, which the adaptive step-size control amplifies (measured on CPU, sf, tsit5: seed
+    0 alone takes 14129 steps, the same seed in a batch of 2, 4 or 6 takes 14136). Batches of
+    2 and more give the same per-element bits."""
+    return 2 if n >= 2 else 1
+
+
+def pad_to_devices(x, axis: int = 0, n_devices: int | None = None, min_per_device: int | None = None):
     """(`x` padded along `axis` to a multiple of `n_devices`, the original length).
 
-    `n_devices` defaults to `total_devices()`. The padding repeats the last entry (a real seed /
-    parameter value), so padded solves are ordinary, finite solves of the same cost; drop them
-    with `trim`. Works for NumPy and JAX arrays (returns the same kind); returns `x` itself when
-    no padding is needed.
+    `n_devices` defaults to `total_devices()`; every device gets at least `min_per_device`
+    entries (default `per_device_minimum(len)`: 2 unless the batch has one element). The padding
+    repeats the last entry (a real seed / parameter value), so padded solves are ordinary,
+    finite solves of the same cost; drop them with `trim`. Works for NumPy and JAX arrays
+    (returns the same kind); returns `x` itself when no padding is needed.
     """
     d = total_devices() if n_devices is None else int(n_devices)
     n = int(np.shape(x)[axis])
     if n == 0:
         raise ValueError("cannot pad an empty batch")
-    m = padded_size(n, d)
+    m = padded_size(n, d, per_device_minimum(n) if min_per_device is None else int(min_per_device))
     if m == n:
         return x, n
     xp = jnp if isinstance(x, jax.Array) else np
@@ -215,8 +229,9 @@ def prepare_batch(x, mesh: Mesh | None = None):
     """(this process's part of the batch `x`, sharded over its devices; the real length).
 
     `x` is the whole batch (the same on every process), batch on axis 0. It is padded to a
-    multiple of `total_devices()`, cut into one block per process (`process_block`) and split
-    over the process's devices (`shard_batch`). On one device: `(x, len(x))` unchanged."""
+    multiple of `total_devices()` (at least 2 per device, see `per_device_minimum`), cut into
+    one block per process (`process_block`) and split over the process's devices
+    (`shard_batch`). On one device: `(x, len(x))` unchanged."""
     n = int(np.shape(x)[0])
     if total_devices() == 1:
         return x, n

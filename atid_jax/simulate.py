@@ -61,7 +61,8 @@ def make_solver(s: Solver) -> tuple[dfx.AbstractSolver, dfx.PIDController]:
 def save_times(s: Solver) -> np.ndarray:
     """Output sample times after the transient, s."""
     n = int(math.floor((s.duration_s - s.transient_s) * s.save_rate_hz + 1e-9))
-    return s.transient_s + np.arange(1, n + 1) / s.save_rate_hz
+    # rounding may put the last sample a hair past the end of the run
+    return np.minimum(s.transient_s + np.arange(1, n + 1) / s.save_rate_hz, s.duration_s)
 
 
 class Run(NamedTuple):

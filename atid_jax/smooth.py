@@ -54,8 +54,9 @@ def ramp(x: ArrayLike, width: ArrayLike) -> Array:
     # Each branch is evaluated on its own half-line only, so neither can produce inf/NaN
     # (which would poison gradients through jnp.where). For x < 0, x + sqrt(x^2 + w^2)
     # cancels; the equal w^2 / (sqrt(x^2 + w^2) - x) does not.
-    xp = jnp.maximum(x, 0.0)
-    xn = jnp.minimum(x, 0.0)
+    # where(), not maximum/minimum: JAX splits the gradient of max at a tie (x = 0)
+    xp = jnp.where(x >= 0, x, 0.0)
+    xn = jnp.where(x < 0, x, 0.0)
     pos = 0.5 * (xp + jnp.sqrt(xp * xp + w2))
     neg = 0.5 * w2 / (jnp.sqrt(xn * xn + w2) - xn)
     return jnp.where(x >= 0, pos, neg)

@@ -115,8 +115,9 @@ def _fresh_state(problem: Problem, weights: np.ndarray, opt) -> tuple[dict, Any]
         "iteration": 0, "u": u0, "u_prev": u0.copy(), "lam": np.zeros((K, m)),
         "rho": float(problem.s.constraints.penalty), "refusals": np.zeros(K, dtype=np.int64),
         "best_u": u0.copy(), "best_objective": np.full(K, np.inf), "best_iteration": np.full(K, -1),
-        "closest_u": u0.copy(), "closest_violation": np.full(K, np.inf), "closest_objective": np.full(K, np.inf),
-        "weights": weights, "history": [], "records": {"initial": None, "best": [None] * K, "closest": [None] * K},
+        "closest_u": u0.copy(), "closest_violation": np.full(K, np.inf),
+        "closest_objective": np.full(K, np.inf), "weights": weights, "history": [],
+        "records": {"initial": None, "best": [None] * K, "closest": [None] * K},
     }
     opt_state = jax.tree_util.tree_map(np.asarray, opt.init(jnp.asarray(u0)))
     return state, opt_state
@@ -266,8 +267,9 @@ def run_loop(
             new["iteration"] = k + 1
             state, opt_state = new, opt_next
             bar.update(1)
+            j_now = np.min(np.where(ok, objective, np.inf))
             bar.set_postfix_str(
-                f"J={np.nanmin(objective):.4f} viol={np.max(viol):.3g} best={np.min(state['best_objective']):.4f}"
+                f"J={j_now:.4f} viol={np.max(viol):.3g} best={np.min(state['best_objective']):.4f}"
             )
             done = state["iteration"]
             if done % s.optimiser.checkpoint_every == 0 or done == iterations:
@@ -278,7 +280,8 @@ def run_loop(
     except KeyboardInterrupt:
         checkpoint.save(ckpt, state, opt_state, digest, mode)
         bar.close()
-        log(f"interrupted after iteration {state['iteration']}; state saved to {ckpt} (continue with --resume)")
+        log(f"interrupted after iteration {state['iteration']}; state saved to {ckpt} "
+            f"(continue with --resume)")
         raise
     finally:
         bar.close()

@@ -39,8 +39,10 @@ def convergence(history: list[dict], best_iteration: int) -> Figure:
     ax1.grid(alpha=0.3)
     ax1.legend(fontsize=8)
     v = _series(history, "max_violation")
-    ax2.semilogy(it, np.where(v > 0, v, np.nan), "o-", ms=3, color="tab:red", label="worst violation of a target")
-    ax2.semilogy(it, _series(history, "gradient_norm"), "^-", ms=3, color="tab:gray", label="‖∇L‖ (normalised u)")
+    ax2.semilogy(it, np.where(v > 0, v, np.nan), "o-", ms=3, color="tab:red",
+                 label="worst violation of a target")
+    ax2.semilogy(it, _series(history, "gradient_norm"), "^-", ms=3, color="tab:gray",
+                 label="‖∇L‖ (normalised u)")
     ax2.semilogy(it, np.where(_series(history, "step") > 0, _series(history, "step"), np.nan), "v-", ms=3,
                  color="tab:green", label="step ‖Δu‖")
     ax2.set_xlabel("iteration")
@@ -137,7 +139,8 @@ def pareto(points: list[dict], paper: dict, passive: dict | None, axes: tuple[st
         ey = np.array([p["y"] for p in extra])
         o = np.argsort(ex)
         ax.plot(ex[o], ey[o], "o:", color="tab:cyan", mfc="none", label="same designs, fresh roads")
-    ax.plot([paper["x"]], [paper["y"]], "*", ms=15, color="tab:red", label="paper design (Table 1-2, r = 300 kg)")
+    ax.plot([paper["x"]], [paper["y"]], "*", ms=15, color="tab:red",
+            label="paper design (Table 1-2, r = 300 kg)")
     if passive is not None:
         ax.plot([passive["x"]], [passive["y"]], "D", ms=8, color="k", label="passive TID (r = 0, reference)")
     ax.set_xlabel(labels[0])

@@ -109,7 +109,7 @@ class Problem:
         self.forward = jax.jit(jax.vmap(self.assess_channels, in_axes=(0, 0, None, None)))
         self.project = jax.jit(jax.vmap(self._project_one, in_axes=(0, None)))
         self._compiled: dict = {}  # batch size -> compiled objective+gradient (ahead of time)
-        self.compiles = 0
+        self.compiles: dict = {}
 
     # ---------------------------------------------------------------- pure functions (JAX)
     def statistics(self, p: Params, roads) -> tuple[dict, dict, Array, dict]:
@@ -256,16 +256,28 @@ class Problem:
         The returned executable is called every iteration; it cannot retrace or recompile (a
         call with other shapes or dtypes raises instead), so "compiled once" is structural.
         """
-        K = int(np.shape(u)[0])
-        if K not in self._compiled:
-            self._compiled[K] = self.value_and_grad.lower(
+        key = ("value_and_grad", int(np.shape(u)[0]))
+        if key not in self._compiled:
+            self._compiled[key] = self.value_and_grad.lower(
                 jnp.asarray(u), jnp.asarray(lam), jnp.asarray(rho, dtype=jnp.float64), jnp.asarray(w),
                 self.roads, self.base,
             ).compile()
-            self.compiles += 1
-        return self._compiled[K]
+            self.compiles[key] = self.compiles.get(key, 0) + 1
+        return self._compiled[key]
 
-    def compiled_count(self) -> dict[str, int]:
-        """Programs compiled: the objective+gradient (one per batch shape) and the forward check."""
-        size = lambda f: f._cache_size() if hasattr(f, "_cache_size") else -1
-        return {"value_and_grad": self.compiles, "forward": size(self.forward)}
+    def run_forward(self, us, ws, roads, base):
+        """`forward` (assessment + saved channels of a batch of designs), compiled once per shape."""
+        key = ("forward", int(np.shape(us)[0]), jax.tree_util.tree_structure(base),
+               None if roads is None else tuple(roads.samples_m.shape))
+        if key not in self._compiled:
+            self._compiled[key] = self.forward.lower(jnp.asarray(us), jnp.asarray(ws), roads, base).compile()
+            self.compiles[key] = self.compiles.get(key, 0) + 1
+        return self._compiled[key](jnp.asarray(us), jnp.asarray(ws), roads, base)
+
+    def compiled_count(self, batch: int) -> dict[str, int]:
+        """Compilations of the objective+gradient for `batch` designs (1: compiled once, reused every
+        iteration) and of the forward assessments (one per batch shape and road set)."""
+        return {
+            "value_and_grad": self.compiles.get(("value_and_grad", batch), 0),
+            "forward": sum(n for k, n in self.compiles.items() if k[0] == "forward"),
+        }

@@ -94,8 +94,7 @@ def _exact_curve(problem: Problem, x) -> tuple:
 
 def _validate(problem: Problem, us: np.ndarray, ws: np.ndarray) -> tuple[list[dict], dict]:
     """Assess designs `us` (D, n) with weights `ws` (D, t) on the validation roads (one call)."""
-    aux, ch = problem.forward(jnp.asarray(us), jnp.asarray(ws), problem.validation_roads,
-                              problem.validation_base)
+    aux, ch = problem.run_forward(us, ws, problem.validation_roads, problem.validation_base)
     aux, ch = _np(aux), _np(ch)
     return [record(problem, aux, i, ws[i]) for i in range(us.shape[0])], ch
 
@@ -219,7 +218,8 @@ def optimise(
         init = _merge(initial_train, vals[0], problem)
         opt = _merge(chosen[0], vals[1], problem)
         opt["iteration"] = int(state["best_iteration"][0] if found[0] else -1)
-        status = "optimum" if found[0] else "no iterate met every constraint target; least-violating iterate reported"
+        status = ("optimum" if found[0] else
+                  "no iterate met every constraint target; least-violating iterate reported")
         margins_ok = all(v is not None and v >= 0 for v in opt["constraints"].values())
         result.update({
             "status": status,
@@ -243,10 +243,10 @@ def optimise(
             _save(plots.convergence(state["history"], opt["iteration"]), out / "convergence.png", figs)
             _save(plots.trajectories(state["history"], s.variables), out / "design_trajectories.png", figs)
             curves = {
-                "initial": {"h1": _h1(ch, 0, problem.validation_base),
-                            "exact": _exact_curve(problem, list(init["design"].values())), "color": "tab:gray"},
-                "optimum": {"h1": _h1(ch, 1, problem.validation_base),
-                            "exact": _exact_curve(problem, list(opt["design"].values())), "color": "tab:blue"},
+                "initial": {"h1": _h1(ch, 0, problem.validation_base), "color": "tab:gray",
+                            "exact": _exact_curve(problem, list(init["design"].values()))},
+                "optimum": {"h1": _h1(ch, 1, problem.validation_base), "color": "tab:blue",
+                            "exact": _exact_curve(problem, list(opt["design"].values()))},
             }
             _save(plots.frequency(curves), out / "frequency_response.png", figs)
             _save(plots.margins(init["constraints"], opt["constraints"],
@@ -285,18 +285,20 @@ def optimise(
             lab = {"body_acc": "RMS body acceleration / passive TID",
                    "tire_load": "RMS dynamic tyre load / passive TID",
                    "power": "RMS actuator power / rated power"}
-            pts = [{"x": xs[i], "y": ys[i], "w": "/".join(f"{v:g}" for v in weights[i][idx])} for i in range(K)]
+            pts = [{"x": xs[i], "y": ys[i], "w": "/".join(f"{v:g}" for v in weights[i][idx])}
+                   for i in range(K)]
             extra = [{"x": f["validation_terms"][ax[0]], "y": f["validation_terms"][ax[1]]} for f in front]
             paper = {"x": init["terms"][ax[0]], "y": init["terms"][ax[1]]}
             passive = {"x": 1.0, "y": 1.0} if set(ax) <= {"body_acc", "tire_load"} else None
-            _save(plots.pareto(pts, paper, passive, ax, (lab[ax[0]], lab[ax[1]]), extra), out / "pareto.png", figs)
+            fig = plots.pareto(pts, paper, passive, ax, (lab[ax[0]], lab[ax[1]]), extra)
+            _save(fig, out / "pareto.png", figs)
     timing["figures_s"] = time.perf_counter() - t_fig
     timing["total_s"] = time.perf_counter() - t_start
     timing["cpu_s"] = time.process_time() - c_start
     result.update(_describe(s, problem))
     result["figures"] = figs
     result["timing"] = timing
-    result["compiled_programs"] = problem.compiled_count()
+    result["compiled_programs"] = problem.compiled_count(weights.shape[0])
     write_json_atomic(out / RESULT_NAME, _json_safe(result))
     log(_summary(result, out))
     return result
@@ -325,8 +327,8 @@ def _summary(result: dict, out: Path) -> str:
         i, o = result["initial"], result["optimum"]
         lines.append(f"{result['status']} (iteration {o['iteration']})")
         lines.append(f"  objective            {i['objective']:.4f} -> {o['objective']:.4f}")
-        lines.append(f"  validation objective {i['validation_objective']:.4f} -> {o['validation_objective']:.4f}"
-                     " (fresh roads)")
+        lines.append(f"  validation objective {i['validation_objective']:.4f} -> "
+                     f"{o['validation_objective']:.4f} (fresh roads)")
         for k in i["design"]:
             lines.append(f"  {k:28s} {i['design'][k]:.4g} -> {o['design'][k]:.4g}")
         worst = min(o["constraints"].items(), key=lambda kv: kv[1] if kv[1] is not None else -1e9)

@@ -247,7 +247,9 @@ def _variables(src: str, raw: dict, params: Params, model: str) -> tuple[Variabl
         if not isinstance(enabled, bool):
             raise _fail(src, where + ".enabled", enabled, "true or false")
         if name.count(".") != 1:
-            raise ConfigError(f"{src}: [design] key {name!r}: expected \"section.field\", e.g. \"screw.lead_m\"")
+            raise ConfigError(
+                f"{src}: [design] key {name!r}: expected \"section.field\", e.g. \"screw.lead_m\""
+            )
         sec, fld = name.split(".")
         if sec not in SECTIONS or fld not in field_names(sec):
             raise ConfigError(f"{src}: [design] {name!r} is not a parameter of the model config")
@@ -266,7 +268,8 @@ def _variables(src: str, raw: dict, params: Params, model: str) -> tuple[Variabl
         scale = spec.get("scale", "log")
         if scale not in ("log", "linear"):
             raise _fail(src, where + ".scale", scale, "'log' or 'linear'")
-        low = _num(src, where + ".low", spec.get("low"), 0.0 if scale == "log" else None, low_open=scale == "log")
+        log = scale == "log"
+        low = _num(src, where + ".low", spec.get("low"), 0.0 if log else None, low_open=log)
         high = _num(src, where + ".high", spec.get("high"))
         if not high > low:
             raise _fail(src, where + ".high", high, f"> low = {low:g}")
@@ -325,7 +328,8 @@ def load_settings(path: str | Path, overrides: dict | None = None) -> Settings:
     if not isinstance(out, str) or not out:
         raise _fail(src, "optimise.out", out, "a folder path")
 
-    seeds = _seeds(src, "seeds", opt.get("seeds", params.solver.seeds), opt.get("first_seed", params.solver.first_seed))
+    seeds = _seeds(src, "seeds", opt.get("seeds", params.solver.seeds),
+                   opt.get("first_seed", params.solver.first_seed))
     vseeds = _seeds(src, "validation_seeds", opt.get("validation_seeds", len(seeds)),
                     opt.get("validation_first_seed", 1_000_000))
     if set(seeds) & set(vseeds):
@@ -455,7 +459,8 @@ def _pareto(src, t, opt: OptimiserSpec) -> ParetoSpec:
     )
     if not ok:
         raise _fail(src, w + ".weights", weights,
-                    f"a list of >= 2 weight vectors of {n} non-negative numbers ({', '.join(OBJECTIVE_TERMS)})")
+                    f"a list of >= 2 weight vectors of {n} non-negative numbers "
+                    f"({', '.join(OBJECTIVE_TERMS)})")
     axes = t.get("axes", ["body_acc", "tire_load"])
     if not (isinstance(axes, list) and len(axes) == 2 and all(a in OBJECTIVE_TERMS for a in axes)):
         raise _fail(src, w + ".axes", axes, "two of " + ", ".join(OBJECTIVE_TERMS))

@@ -108,12 +108,6 @@ def test_ramp_positive_finite_with_finite_gradient(x, w):
     assert np.isfinite(g) and 0.0 <= g <= 1.0
 
 
-@pytest.mark.xfail(
-    reason="smooth.ramp splits x into jnp.maximum(x, 0) / jnp.minimum(x, 0), whose derivative at the "
-    "tie x == 0 is 1/2, so d ramp/dx(0) = 1/4 instead of 1/2 and d D_w(u; 0)/du at u = 0 is 1/2 "
-    "instead of 1 (jnp.where(x >= 0, x, 0) would not split)",
-    strict=False,
-)
 def test_ramp_gradient_at_zero():
     _, g = _floats(*_ramp_and_slope(0.0, 1.0))
     assert g == pytest.approx(0.5)

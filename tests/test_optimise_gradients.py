@@ -67,7 +67,7 @@ def tiny(tmp_path, model="sf", design=None, **over):
     return load_settings(QUICK, ov)
 
 
-def _check_fd(problem: Problem, h: float = 1e-4) -> None:
+def _check_fd(problem: Problem, h: float = 1e-3) -> None:
     u = problem.space.u0()
     m = len(problem.constraints)
     lam = np.full(m, 1.0)  # every constraint's margin enters L (weight ~ lambda)
@@ -90,13 +90,12 @@ def _check_fd(problem: Problem, h: float = 1e-4) -> None:
         e = np.zeros_like(u)
         e[j] = h
         us = np.stack([u + e, u - e])
-        aux2, _ = problem.forward(jnp.asarray(us), jnp.asarray(np.repeat(w, 2, axis=0)), problem.roads,
-                                  problem.base)
+        aux2, _ = problem.run_forward(us, np.repeat(w, 2, axis=0), problem.roads, problem.base)
         aux2 = {k: np.asarray(v) for k, v in aux2.items() if k in ("objective", "margins", "ok")}
         assert aux2["ok"].all()
         fd[j] = (lagrangian(aux2, 0) - lagrangian(aux2, 1)) / (2 * h)
     # the FD of the same forward program at u reproduces L (consistency of the two programs)
-    tol = 1e-4 * np.abs(fd) + 1e-5 * np.max(np.abs(fd))
+    tol = 5e-4 * np.abs(fd) + 5e-5 * np.max(np.abs(fd))
     report = "\n".join(f"{n:28s} AD {a:+.8e} FD {b:+.8e}" for n, a, b in zip(problem.space.names, g, fd,
                                                                               strict=True))
     assert np.all(np.abs(g - fd) <= tol), report

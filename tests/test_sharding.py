@@ -82,6 +82,10 @@ def test_padding_helpers():
     xp, n = sharding.pad_to_devices(x, n_devices=4)
     assert n == 6 and xp.tolist() == [0, 1, 2, 3, 4, 5, 5, 5]
     assert sharding.pad_to_devices(x, n_devices=3)[0] is x
+    # at least 2 per device (a vmap over 1 element rounds differently), unless the batch is 1
+    assert sharding.pad_to_devices(np.arange(3), n_devices=4)[0].tolist() == [0, 1, 2] + [2] * 5
+    assert sharding.pad_to_devices(np.arange(1), n_devices=4)[0].tolist() == [0] * 4
+    assert sharding.pad_to_devices(np.arange(3), n_devices=4, min_per_device=1)[0].shape == (4,)
     y = jnp.arange(10.0).reshape(5, 2)
     yp, n = sharding.pad_to_devices(y, axis=0, n_devices=4)
     assert isinstance(yp, jnp.ndarray) and yp.shape == (8, 2) and n == 5
@@ -89,6 +93,7 @@ def test_padding_helpers():
     zp, _ = sharding.pad_to_devices(np.ones((2, 3)), axis=1, n_devices=2)
     assert zp.shape == (2, 4)
     assert [sharding.padded_size(n, 4) for n in (1, 4, 5, 8)] == [4, 4, 8, 8]
+    assert sharding.padded_size(3, 4, 2) == 8
     tree = {"a": np.arange(8), "b": np.ones((8, 3))}
     t = sharding.trim(tree, 6)
     assert t["a"].shape == (6,) and t["b"].shape == (6, 3)

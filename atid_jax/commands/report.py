@@ -290,8 +290,45 @@ def _comparison_section(comp, figs: dict[str, str]) -> tuple[list[str], dict]:
                 + "; ".join(pw)
                 + f" (exact linear RMS {_f(comp.exact_rms[i]['rms_power_W'], 1)} W)."
             )
+    if "linear" in comp.models:
+        lines += _linear_check(comp, facts)
     lines.append("")
     return lines, facts
+
+
+def _linear_check(comp, facts: dict) -> list[str]:
+    """How well the H1 estimate of the time-domain linear model reproduces the exact gains."""
+    import equinox as eqx
+
+    from .. import frf as frf_mod
+
+    parts = []
+    for i, r in enumerate(comp.r_values):
+        est = comp.frf["linear"].select(i)
+        pr = eqx.tree_at(lambda q: q.control.r_kg, comp.params, float(r))
+        _, ex = frf_mod.exact(pr, est.f_hz)
+        sel = est.f_hz >= 0.3
+        for key, word in (("body_acc_m_s2", "body acceleration"), ("tire_load_N", "tyre load")):
+            rel = np.abs(est.gain[key][sel] / ex[key][sel] - 1.0)
+            inside = float(np.mean(frf_mod.within_band(est, ex, key)))
+            g, f = _peak(est, key)
+            m = (est.f_hz >= 0.5) & (est.f_hz <= 3.0)
+            g_ex = float(np.max(ex[key][m]))
+            facts[f"linear_h1_r{r:g}_{key}"] = {
+                "median_rel_err": float(np.median(rel)),
+                "inside_band": inside,
+                "peak": g,
+                "peak_exact": g_ex,
+            }
+            parts.append(
+                f"{word} at r = {_g(r)} kg: median |error| {_f(100 * float(np.median(rel)), 1)} % "
+                f"(0.3–20 Hz), exact inside the band at {_f(100 * inside, 0)} % of the frequencies, "
+                f"body-mode peak {_f(g, 1)} vs exact {_f(g_ex, 1)} ({_pct(g / g_ex - 1)})"
+            )
+    return [
+        "- Check of the characteristics: the H1 estimate of the time-domain linear model against its exact "
+        "gains — " + "; ".join(parts) + "."
+    ]
 
 
 def _study_section(study, res, figs: dict[str, str], p) -> tuple[list[str], dict]:
@@ -487,7 +524,9 @@ def _summary(comp_facts: dict | None, study_facts: dict, asm_facts: dict | None,
             f"({_g(top[1]['nominal_value'])} {top[0].unit}) changes the body-acceleration ratio by "
             f"{_dci(b['effect_nominal'], b['effect_nominal_ci95'])}"
         )
-        if len(ranked) > 1 and eff(ranked[1], "effect_nominal") > 0:
+        if not _resolved(b["effect_nominal_ci95"]):
+            text += " — not resolved by this Monte-Carlo size (the interval contains 0)"
+        elif len(ranked) > 1 and eff(ranked[1], "effect_nominal") > 0:
             nxt = ranked[1]
             text += (
                 f", {eff(top, 'effect_nominal') / eff(nxt, 'effect_nominal'):.1f} times the next, the "
@@ -500,24 +539,27 @@ def _summary(comp_facts: dict | None, study_facts: dict, asm_facts: dict | None,
         lines.append(
             f"- Over the swept ranges the largest effect is the {top[0].title.lower()}: up to "
             f"{_g(max(top[1]['values']))} {top[0].unit} it changes the body-acceleration ratio by "
-            f"{_dci(b['effect_max'], b['effect_max_ci95'])}."
+            f"{_dci(b['effect_max'], b['effect_max_ci95'])}"
+            + ("" if _resolved(b["effect_max_ci95"]) else " (not resolved: the interval contains 0)")
+            + "."
         )
-        small = [
-            r
-            for r in rows
-            if max(eff(r, "effect_nominal"), eff(r, "effect_nominal", "rms_tire_load_N")) < NEGLIGIBLE
-        ]
+
+        def within(r, which):
+            """Both measures' whole 95 % interval inside +-NEGLIGIBLE."""
+            cis = [r[1][k][which + "_ci95"] for k in ("rms_body_acc_m_s2", "rms_tire_load_N")]
+            return all(math.isfinite(c) and abs(c) < NEGLIGIBLE for ci in cis for c in ci)
+
+        small = [r for r in rows if within(r, "effect_nominal")]
         if small:
             lines.append(
-                f"- Negligible at the paper's values (both ratios change by less than {NEGLIGIBLE:g}): "
+                f"- Negligible at the paper's values (the 95 % intervals of both changes within "
+                f"±{NEGLIGIBLE:g}): "
                 + ", ".join(
                     f"{r[0].title.lower()} ({_d(r[1]['rms_body_acc_m_s2']['effect_nominal'])})" for r in small
                 )
                 + "."
             )
-        flat = [
-            r for r in rows if max(eff(r, "effect_max"), eff(r, "effect_max", "rms_tire_load_N")) < NEGLIGIBLE
-        ]
+        flat = [r for r in rows if within(r, "effect_max")]
         if flat:
             lines.append(
                 "- Negligible over the whole swept range: "
@@ -934,8 +976,9 @@ def _header(settings: Settings, p, timings, failures, cmd: str) -> list[str]:
         "overlap), spectra pooled over seeds; the band is the 95 % interval of the per-seed gains. "
         "The Hann window smooths the gain over ~1.5 / segment, which biases the estimate by a few "
         "per cent at the body-mode peak (see tests/test_frf.py for the linear-limit check).",
-        f"- Each study is one compiled program (vmap over values x seeds) run in chunks of "
-        f"{settings.chunk} values on {settings.workers} thread(s). Time of this run: "
+        f"- Each study runs as one compiled program of its model (vmap over values x seeds; one program "
+        f"per model serves every study), called in chunks of {settings.chunk} values on "
+        f"{settings.workers} thread(s). Time of this run: "
         f"{timings['total_wall_s'] / 60:.1f} min wall, {timings['total_cpu_s'] / 60:.1f} min CPU on "
         f"{os.cpu_count()} cores ({platform.machine()}, load average {_loadavg()} at the end, other "
         "processes included: wall time above CPU time means the cores were shared); per study: "
