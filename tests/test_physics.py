@@ -22,7 +22,9 @@ SHORT = ["solver.duration_s=2.5", "solver.transient_s=1.0", "solver.seeds=1"]
 TIGHT = ['solver.method="kvaerno5"', "solver.rtol=1e-8", "solver.atol=1e-10"]
 KEYS = ("rms_body_acc_m_s2", "rms_tire_load_N", "rms_suspension_travel_m", "rms_power_W")
 NO_SCREW_NONLINEARITY = [
-    "screw.clearance_m=0.0", "screw.static_friction_Nm=0.0", "screw.viscous_friction_Nms=0.0",
+    "screw.clearance_m=0.0",
+    "screw.static_friction_Nm=0.0",
+    "screw.viscous_friction_Nms=0.0",
     "motor.limits_enabled=false",
 ]
 
@@ -54,7 +56,9 @@ def test_sf_converges_to_linear_as_contact_rigid_and_node_massless():
     for ks, mn in [(1e8, 0.5), (1e9, 0.05), (1e10, 0.005)]:
         cs = 2e4 * math.sqrt(ks / 1e8) * math.sqrt(mn / 0.5)  # same damping ratio
         p = load_config(
-            overrides=SHORT + TIGHT + NO_SCREW_NONLINEARITY
+            overrides=SHORT
+            + TIGHT
+            + NO_SCREW_NONLINEARITY
             + [f"screw.axial_stiffness_N_m={ks}", f"screw.axial_damping_Ns_m={cs}", f"screw.node_mass_kg={mn}"]
         )
         diffs.append(max(rel_diff(run_monte_carlo("sf", p), lin).values()))
@@ -69,8 +73,12 @@ def test_pf_converges_to_sf_as_mesh_rigid_and_frictionless():
     base = SHORT + ['solver.method="kvaerno5"', "solver.rtol=1e-6", "solver.atol=1e-9"]
     sf = run_monte_carlo("sf", load_config(overrides=base))
     # critically damped mesh: the stiff mode is then non-oscillatory and cheap for the implicit solver
-    rigid = ["gear.backlash_m=0.0", "gear.static_friction_Nm=0.0", "gear.viscous_friction_Nms=0.0",
-             "gear.mesh_damping_ratio=1.0"]
+    rigid = [
+        "gear.backlash_m=0.0",
+        "gear.static_friction_Nm=0.0",
+        "gear.viscous_friction_Nms=0.0",
+        "gear.mesh_damping_ratio=1.0",
+    ]
     pf = run_monte_carlo("pf", load_config(overrides=base + rigid))
     rigid_diff = max(rel_diff(pf, sf).values())
     assert rigid_diff < 1e-4
@@ -82,7 +90,9 @@ def test_pf_converges_to_sf_as_mesh_rigid_and_frictionless():
 def test_results_do_not_depend_materially_on_node_mass():
     """The massless-node limit: m_n = 0.5 kg vs 0.05 kg changes no RMS metric by > 1 %."""
     heavy = run_monte_carlo("sf", load_config(overrides=SHORT + TIGHT))
-    light = run_monte_carlo("sf", load_config(overrides=SHORT + TIGHT + ["screw.node_mass_kg=0.05", "screw.axial_damping_Ns_m=6325.0"]))
+    light = run_monte_carlo(
+        "sf", load_config(overrides=SHORT + TIGHT + ["screw.node_mass_kg=0.05", "screw.axial_damping_Ns_m=6325.0"])
+    )
     assert max(rel_diff(heavy, light).values()) < 0.01
 
 
@@ -100,9 +110,15 @@ def test_driven_bench_rigid_sf_force():
     m = Sinusoid(0.005, 2.0)
     ts = np.linspace(0.5, 1.5, 1001)
     for ks in (1e9, 1e10):
-        p = load_config(overrides=TIGHT + ["solver.atol=1e-12", "screw.clearance_m=0.0",
-                                           f"screw.axial_stiffness_N_m={ks}",
-                                           f"screw.axial_damping_Ns_m={2e4 * math.sqrt(ks / 1e8)}"])
+        p = load_config(
+            overrides=TIGHT
+            + [
+                "solver.atol=1e-12",
+                "screw.clearance_m=0.0",
+                f"screw.axial_stiffness_N_m={ks}",
+                f"screw.axial_damping_Ns_m={2e4 * math.sqrt(ks / 1e8)}",
+            ]
+        )
         f = np.asarray(bench_force("sf", p, m, ts))
         G = 2 * math.pi / p.screw.lead_m
         zd, zdd = np.asarray(m.velocity(ts)), np.asarray(m.acceleration(ts))

@@ -42,7 +42,10 @@ def test_sgn_odd_bounded_limit(v, w):
 
 def test_widths_to_zero_converge_to_exact():
     u = jnp.linspace(-3, 3, 601)
-    errs = [float(jnp.max(jnp.abs(smooth.dead_zone(u, 1.0, w) - smooth.dead_zone_exact(u, 1.0)))) for w in (1e-1, 1e-2, 1e-3)]
+    errs = [
+        float(jnp.max(jnp.abs(smooth.dead_zone(u, 1.0, w) - smooth.dead_zone_exact(u, 1.0))))
+        for w in (1e-1, 1e-2, 1e-3)
+    ]
     assert errs[0] > errs[1] > errs[2] and errs[2] <= 5e-4
     clip_err = float(jnp.max(jnp.abs(smooth.clip(u, 1.0, 1e-4) - smooth.clip_exact(u, 1.0))))
     assert clip_err <= 5e-5
