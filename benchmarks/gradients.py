@@ -17,7 +17,10 @@ median of --repeats calls after one warm call:
   * reverse: `jax.value_and_grad` with diffrax's RecursiveCheckpointAdjoint (the default),
     for each --checkpoints (None = diffrax's default, ~log(max_steps) checkpoints);
   * forward mode: `jax.jacfwd` (6 tangents pushed together) with diffrax.ForwardMode;
-  * BacksolveAdjoint (continuous adjoint: solves the adjoint ODE backwards), if it runs;
+  * BacksolveAdjoint (continuous adjoint: solves the adjoint ODE backwards): diffrax refuses
+    it with `SaveAt(fn=...)`, as `simulate.solve` saves; so it is also run on a copy of the solve
+    that saves the states and evaluates the outputs afterwards (parameters as diffrax `args`),
+    next to the default adjoint on that same copy;
   * finite differences: central FD = 12 extra forward solves. For JAX that is 12 x forward
     by construction; for SciPy one forward solve of benchmarks/scipy_model.py (RK45 and
     LSODA, one seed, --scipy-duration s) is timed and scaled to seeds x duration x 13.
@@ -60,6 +63,7 @@ from _util import HERE, fmt_table, median_time, timed, write_json  # noqa: E402
 import atid_jax  # noqa: E402,F401  (float64 on)
 from atid_jax import simulate  # noqa: E402
 from atid_jax.config import load_config  # noqa: E402
+from atid_jax.suspension import evaluate, initial_state  # noqa: E402
 
 VARIABLES = (
     "screw.lead_m",
@@ -120,6 +124,36 @@ def make_objective(p, roads, refs):
         return jnp.mean(a / refs[0] + t / refs[1])
 
     return J, per_seed, u0
+
+
+def make_objective_states(p, roads, refs, adj):
+    """J of `make_objective`, solved with the states saved (SaveAt(ts)) and the outputs evaluated
+    afterwards, the parameters passed as diffrax `args`: the form BacksolveAdjoint accepts
+    (it refuses `SaveAt(fn=...)`, which `simulate.solve` uses, and differentiates through
+    `args`, not through values closed over by the vector field)."""
+    where = lambda q: tuple(_get(n)(q) for n in VARIABLES)
+    s = p.solver
+    ts = jnp.asarray(simulate.save_times(s))
+
+    def one(q, road):
+        solver, controller = simulate.make_solver(s)
+        term = dfx.ODETerm(lambda t, y, args: evaluate(MODEL, t, y, args, road)[0])
+        sol = dfx.diffeqsolve(
+            term, solver, t0=0.0, t1=s.duration_s, dt0=1e-4,
+            y0=initial_state(MODEL, q, road.elevation(0.0)), args=q, saveat=dfx.SaveAt(ts=ts),
+            stepsize_controller=controller, max_steps=s.max_steps, throw=False, adjoint=adj,
+        )
+        out = jax.vmap(lambda t, y: evaluate(MODEL, t, y, q, road)[1])(ts, sol.ys)
+        return _rms(out.body_acc_m_s2), _rms(out.tire_load_N)
+
+    def J(u):
+        x = jnp.exp(u)
+        q = eqx.tree_at(where, p, tuple(x[i] for i in range(len(VARIABLES))))
+        q = jax.tree_util.tree_map(jnp.asarray, q)  # every leaf an array: diffrax args
+        a, t = jax.vmap(lambda r: one(q, r))(roads)
+        return jnp.mean(a / refs[0] + t / refs[1])
+
+    return J
 
 
 def compile_case(fn, u0, adj=None):
@@ -253,7 +287,8 @@ def main(argv=None) -> int:
     ap.add_argument("--checkpoints", nargs="+", default=["none", "32"],
                     help="RecursiveCheckpointAdjoint checkpoints ('none' = diffrax default)")
     ap.add_argument("--no-forward-mode", action="store_true")
-    ap.add_argument("--no-backsolve", action="store_true")
+    ap.add_argument("--backsolve", action=argparse.BooleanOptionalAction, default=None,
+                    help="include BacksolveAdjoint (default: yes, no with --quick)")
     ap.add_argument("--scipy-methods", nargs="+", default=["RK45", "LSODA"])
     ap.add_argument("--scipy-duration", type=float, default=0.5)
     ap.add_argument("--memory-durations", nargs="*", type=float, default=[10.0, 20.0, 80.0])
@@ -271,7 +306,8 @@ def main(argv=None) -> int:
     if args.quick:
         args.seeds, args.duration, args.transient, args.repeats = 4, 1.5, 0.5, 1
         args.checkpoints, args.scipy_methods, args.scipy_duration = ["none"], ["RK45"], 0.2
-        args.no_backsolve, args.memory_durations = True, []
+        args.memory_durations = []
+        args.backsolve = False if args.backsolve is None else args.backsolve
 
     p, roads = setup(args, args.duration, args.seeds)
     results = {"settings": vars(args), "variables": VARIABLES, "rows": [], "memory": [], "fd": []}
@@ -327,8 +363,14 @@ def main(argv=None) -> int:
             jac, val = jax.jacfwd(lambda v: (lambda j: (j, j))(J(v)), has_aux=True)(u)
             return val, jac
         measure("forward mode, jacfwd (6 tangents)", jf, dfx.ForwardMode())
-    if not args.no_backsolve:
+    if args.backsolve is not False:
+        # as simulate.solve does it (SaveAt(fn=...)): refused by diffrax, recorded as such
         measure("reverse, BacksolveAdjoint", vg, dfx.BacksolveAdjoint())
+        # states saved, outputs evaluated afterwards, parameters as diffrax args
+        measure("reverse, BacksolveAdjoint (states saved)",
+                jax.value_and_grad(make_objective_states(p, roads, refs, dfx.BacksolveAdjoint())))
+        measure("reverse, RecursiveCheckpoint(default) (states saved)",
+                jax.value_and_grad(make_objective_states(p, roads, refs, dfx.RecursiveCheckpointAdjoint())))
 
     # ratios and agreement with the default reverse mode
     base = next((r for r in rows if r.get("ok") and r["kind"] == "grad"), None)
@@ -361,10 +403,11 @@ def main(argv=None) -> int:
         write_json(args.out, results)
 
     ok = [r for r in rows if r.get("ok") and r["kind"] == "grad"]
-    if ok:
-        best = min(ok, key=lambda r: r["wall_median_s"])
-        ratio = best.get("ratio_vs_forward")
-        results["chosen"] = {"case": best["case"], "ratio_vs_forward": ratio, "target_ratio": 4.0,
+    if ok:  # by process CPU time: on a loaded machine the wall time is mostly waiting for a core
+        best = min(ok, key=lambda r: r["cpu_median_s"])
+        ratio = best.get("cpu_ratio_vs_forward")
+        results["chosen"] = {"case": best["case"], "cpu_ratio_vs_forward": ratio,
+                             "wall_ratio_vs_forward": best.get("ratio_vs_forward"), "target_ratio": 4.0,
                              "meets_target": ratio is not None and ratio <= 4.0}
     write_json(args.out, results)
 
@@ -394,7 +437,8 @@ def main(argv=None) -> int:
             ("rss_after_run_MB", "maxrss run MB", ".0f"), ("run_s", "run s", ".1f"), ("error", "error", "")]))
     if "chosen" in results:
         c = results["chosen"]
-        print(f"\nchosen: {c['case']} ({c['ratio_vs_forward']:.2f} x forward; target <= 4)")
+        print(f"\nchosen (least CPU): {c['case']} ({c['cpu_ratio_vs_forward']:.2f} x forward in CPU time, "
+              f"{c['wall_ratio_vs_forward']:.2f} x in wall time; target <= 4)")
     print(f"wrote {args.out}")
     return 0
 

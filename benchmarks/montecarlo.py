@@ -54,7 +54,10 @@ def load(args, model_overrides=()):
 
 
 def bench_jax(args, model):
-    p = load(args, [f"solver.duration_s={args.duration!r}"])
+    ov = [f"solver.duration_s={args.duration!r}"]
+    if args.duration <= 2.0:  # the config's 2 s transient needs a longer run
+        ov.append(f"solver.transient_s={args.duration / 4!r}")
+    p = load(args, ov)
     seeds = jnp.arange(args.seeds, dtype=jnp.uint32)
     compile_s, call = compile_monte_carlo(model, p, seeds)
     first_s, run = timed(call)
