@@ -202,7 +202,7 @@ class Smoothing(eqx.Module):
     torque_limit_width_Nm: float = positive()
 
 
-SOLVER_METHODS = ("kvaerno3", "kvaerno5", "tsit5", "dopri5", "dopri8", "kencarp4")
+SOLVER_METHODS = ("kvaerno3", "kvaerno5", "tsit5", "dopri5", "dopri8")
 
 
 class Solver(eqx.Module):

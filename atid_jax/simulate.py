@@ -48,7 +48,6 @@ _SOLVERS = {
     "dopri8": dfx.Dopri8,
     "kvaerno3": dfx.Kvaerno3,
     "kvaerno5": dfx.Kvaerno5,
-    "kencarp4": dfx.KenCarp4,
 }
 
 

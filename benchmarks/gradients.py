@@ -128,19 +128,19 @@ def make_objective(p, roads, refs):
 
 def make_objective_states(p, roads, refs, adj):
     """J of `make_objective`, solved with the states saved (SaveAt(ts)) and the outputs evaluated
-    afterwards, the parameters passed as diffrax `args`: the form BacksolveAdjoint accepts
-    (it refuses `SaveAt(fn=...)`, which `simulate.solve` uses, and differentiates through
-    `args`, not through values closed over by the vector field)."""
+    afterwards, the parameters and the road passed as diffrax `args`: the form BacksolveAdjoint
+    accepts (it refuses `SaveAt(fn=...)`, which `simulate.solve` uses, and a vmapped road closed
+    over by the vector field leaks a tracer out of its custom VJP)."""
     where = lambda q: tuple(_get(n)(q) for n in VARIABLES)
     s = p.solver
     ts = jnp.asarray(simulate.save_times(s))
 
     def one(q, road):
         solver, controller = simulate.make_solver(s)
-        term = dfx.ODETerm(lambda t, y, args: evaluate(MODEL, t, y, args, road)[0])
+        term = dfx.ODETerm(lambda t, y, args: evaluate(MODEL, t, y, args[0], args[1])[0])
         sol = dfx.diffeqsolve(
             term, solver, t0=0.0, t1=s.duration_s, dt0=1e-4,
-            y0=initial_state(MODEL, q, road.elevation(0.0)), args=q, saveat=dfx.SaveAt(ts=ts),
+            y0=initial_state(MODEL, q, road.elevation(0.0)), args=(q, road), saveat=dfx.SaveAt(ts=ts),
             stepsize_controller=controller, max_steps=s.max_steps, throw=False, adjoint=adj,
         )
         out = jax.vmap(lambda t, y: evaluate(MODEL, t, y, q, road)[1])(ts, sol.ys)

@@ -50,21 +50,48 @@ from atid_jax.simulate import check  # noqa: E402
 RMS_KEYS = tuple(k for k in METRICS if k.startswith("rms_"))
 HEADLINE = ("rms_body_acc_m_s2", "rms_tire_load_N", "rms_power_W")
 
-# candidate widths for configs/paper.toml [smoothing] (docs/smoothing.md): A meets 1 % on the
-# headline metrics with margin; B also on the screw-speed RMS of the passive (r = 0) case
+# candidate widths for configs/paper.toml [smoothing] (docs/smoothing.md)
+_W = dict(zip(("screw", "planet", "contact", "mesh", "torque"),
+              ("screw_speed_width_rad_s", "planet_speed_width_rad_s", "contact_force_width_N",
+               "mesh_force_width_N", "torque_limit_width_Nm"), strict=True))
 CANDIDATES = {
-    "A": {"screw_speed_width_rad_s": 0.05, "planet_speed_width_rad_s": 0.05,
-          "contact_force_width_N": 0.1, "mesh_force_width_N": 0.1, "torque_limit_width_Nm": 0.05},
-    "B": {"screw_speed_width_rad_s": 0.005, "planet_speed_width_rad_s": 0.05,
-          "contact_force_width_N": 0.1, "mesh_force_width_N": 0.1, "torque_limit_width_Nm": 0.05},
+    # every width 0.1 x the paper.toml of this issue, except the torque-limit width
+    "A": {"screw": 0.05, "planet": 0.05, "contact": 0.1, "mesh": 0.1, "torque": 0.05},
+    # A with a 10 x finer screw-speed width (the screw friction dominates the error)
+    "B": {"screw": 0.005, "planet": 0.05, "contact": 0.1, "mesh": 0.1, "torque": 0.05},
+    # only the screw-speed width changed from the paper.toml of this issue
+    "C": {"screw": 0.005, "planet": 0.5, "contact": 1.0, "mesh": 1.0, "torque": 0.05},
+    # C with the planet-speed width of A
+    "D": {"screw": 0.005, "planet": 0.05, "contact": 1.0, "mesh": 1.0, "torque": 0.05},
 }
+CANDIDATES = {k: {_W[n]: v for n, v in c.items()} for k, c in CANDIDATES.items()}
+
+
+def _cache_path(cache, model, overrides, seed, rtol):
+    import hashlib
+
+    key = hashlib.sha1(repr((model, sorted(overrides), seed, rtol)).encode()).hexdigest()[:16]
+    return Path(cache) / f"ref_{model}_{seed}_{key}.npz"
 
 
 def _reference_job(args):
-    """One reference run (in a worker process): metrics, runtime, statistics."""
-    model, overrides, seed, rtol = args
+    """One reference run (in a worker process): metrics, runtime, statistics, RMS channels.
+
+    With a cache folder, a run with the same (model, overrides, seed, rtol) is read back from
+    it instead (delete the folder after changing the model or the reference)."""
+    model, overrides, seed, rtol, cache = args
+    import json
+
     from atid_jax.config import load_config as _load
 
+    if cache:
+        path = _cache_path(cache, model, overrides, seed, rtol)
+        if path.exists():
+            with np.load(path, allow_pickle=False) as z:
+                out = json.loads(str(z["meta"]))
+                out["channels"] = {k[3:]: z[k] for k in z.files if k.startswith("ch_")}
+            out["cached"] = True
+            return out
     p = _load(overrides=overrides)
     c0 = time.process_time()
     t0 = time.perf_counter()
@@ -73,8 +100,12 @@ def _reference_job(args):
     m = {k: float(v) for k, v in per_seed_metrics(run.channels).items()}
     stats = {k: v for k, v in run.stats.items() if k != "wall_s"}
     channels = {METRICS[k][0]: run.channels[METRICS[k][0]] for k in RMS_KEYS}
-    return {"model": model, "seed": seed, "rtol": rtol, "metrics": m, "wall_s": wall, "cpu_s": cpu,
-            "stats": stats, "overrides": overrides, "channels": channels}
+    out = {"model": model, "seed": seed, "rtol": rtol, "metrics": m, "wall_s": wall, "cpu_s": cpu,
+           "stats": stats, "overrides": overrides}
+    if cache:
+        Path(cache).mkdir(parents=True, exist_ok=True)
+        np.savez(path, meta=json.dumps(out), **{"ch_" + k: v for k, v in channels.items()})
+    return dict(out, channels=channels)
 
 
 def window_rms(x, n_win: int):
@@ -146,6 +177,7 @@ def main(argv=None) -> int:
     ap.add_argument("--tight-rtol", type=float, default=1e-8,
                     help="tight JAX rtol (atol = rtol / 100) for the solver-error check; 0 = skip")
     ap.add_argument("--jobs", type=int, default=2, help="parallel reference processes")
+    ap.add_argument("--ref-cache", default=None, help="folder caching reference runs (npz)")
     ap.add_argument("--window", type=float, default=1.0,
                     help="length of the sub-windows for the worst-window error, s (default 1)")
     ap.add_argument("--set", action="append", default=[], help="config override section.name=value")
@@ -163,6 +195,9 @@ def main(argv=None) -> int:
     seeds = list(range(p.solver.first_seed, p.solver.first_seed + n_seeds))
     w0 = widths_of(p)
     sets = [(f"x{f:g}", w0 * f) for f in factors]
+    if not a.quick:  # one width at a time divided by 10: which one matters
+        for i, field in enumerate(WIDTH_FIELDS):
+            sets.append((field.split("_")[0] + "/10", np.where(np.arange(len(w0)) == i, w0 / 10, w0)))
     for name, cand in CANDIDATES.items():
         sets.append((name, np.array([cand[k] for k in WIDTH_FIELDS])))
     results = {"settings": {"models": models, "seeds": seeds, "duration_s": duration,
@@ -176,8 +211,8 @@ def main(argv=None) -> int:
     for model in models:
         print(f"== {model}", flush=True)
         # exact references (worker processes), plus one at rtol / 10 for the reference's own error
-        jobs = [(model, base + [f"control.r_kg={r}"], s, a.ref_rtol) for s in seeds for r in r_values]
-        jobs.append((model, base + [f"control.r_kg={r_values[-1]}"], seeds[0], a.ref_rtol / 10))
+        jobs = [(model, base + [f"control.r_kg={r}"], s, a.ref_rtol, a.ref_cache) for s in seeds for r in r_values]
+        jobs.append((model, base + [f"control.r_kg={r_values[-1]}"], seeds[0], a.ref_rtol / 10, a.ref_cache))
         refs_f = cf.ThreadPoolExecutor(1).submit(run_references, jobs, a.jobs)
         smooth_rows, smooth_t = run_smoothed(model, p, sets, r_values, seeds)
         print(f"  smoothed batch: compile {smooth_t['compile_s']:.0f} s, run {smooth_t['run_s']:.0f} s "
