@@ -107,6 +107,19 @@ def record(problem: Problem, aux: dict, i: int, w: np.ndarray) -> dict:
     }
 
 
+def _nan_aux(_last, K: int, problem: Problem) -> dict:
+    """A stand-in assessment (all NaN, not ok) for a batch whose evaluation raised."""
+    n, m = problem.space.size, len(problem.constraints)
+    nan = lambda *shape: np.full(shape, np.nan)
+    from .problem import PEAKS, STATS
+
+    return {
+        "objective": nan(K), "terms": nan(K, len(OBJECTIVE_TERMS)), "margins": nan(K, m),
+        "values": nan(K, m), "stats": {k: nan(K) for k in STATS}, "peaks": {k: nan(K) for k in PEAKS},
+        "derived": {}, "ok": np.zeros(K, dtype=bool), "x": nan(K, n), "penalty": nan(K),
+    }
+
+
 def _fresh_state(problem: Problem, weights: np.ndarray, opt) -> tuple[dict, Any]:
     K = weights.shape[0]
     u0 = np.tile(problem.space.u0(), (K, 1))
@@ -182,10 +195,21 @@ def run_loop(
     try:
         while state["iteration"] < iterations:
             k = state["iteration"]
-            (L, aux), grads = vg(jnp.asarray(state["u"]), jnp.asarray(state["lam"]),
-                                 jnp.asarray(state["rho"], dtype=jnp.float64), W, roads, base)
-            L, grads = np.asarray(L), np.asarray(grads)
-            aux = jax.tree_util.tree_map(np.asarray, aux)
+            raised = None
+            try:
+                (L, aux), grads = vg(jnp.asarray(state["u"]), jnp.asarray(state["lam"]),
+                                     jnp.asarray(state["rho"], dtype=jnp.float64), W, roads, base)
+                L, grads = np.asarray(L), np.asarray(grads)
+                aux = jax.tree_util.tree_map(np.asarray, aux)
+            except jax.errors.JaxRuntimeError as exc:
+                # e.g. a linear solve inside the implicit solver's adjoint met a non-finite value:
+                # the whole batch has no usable value or gradient
+                raised = str(exc).strip().splitlines()[-1][:300] if str(exc).strip() else type(exc).__name__
+                if k == 0:
+                    raise SolverError(f"the initial design cannot be evaluated: the solve raised: {raised}") from None
+                L = np.full(K, np.nan)
+                grads = np.full_like(state["u"], np.nan)
+                aux = _nan_aux(state["history"][-1] if state["history"] else None, K, problem)
             ok = aux["ok"] & np.isfinite(L) & np.all(np.isfinite(grads), axis=1)
             new = {key: (v.copy() if isinstance(v, np.ndarray) else v) for key, v in state.items()}
             new["history"] = list(state["history"])
@@ -206,7 +230,8 @@ def run_loop(
             objective = np.einsum("kt,kt->k", aux["terms"], weights)
             for i in range(K):
                 if not ok[i]:
-                    what = ("failed solve" if not aux["ok"][i] else
+                    what = (f"the solve raised: {raised}" if raised else
+                            "failed solve" if not aux["ok"][i] else
                             "non-finite objective" if not np.isfinite(L[i]) else "non-finite gradient")
                     new["refusals"][i] += 1
                     msg = (f"iteration {k}: step refused for design {i} ({what}); retrying half-way "
@@ -248,6 +273,7 @@ def run_loop(
                 if np.any(viol > 0.9 * np.nan_to_num(pv, nan=np.inf)) and np.any(viol > 0):
                     new["rho"] = min(state["rho"] * s.constraints.penalty_growth, s.constraints.penalty_max)
             one = lambda a: (_f(a[0]) if K == 1 else [_f(v) for v in a])
+            x_eval = np.asarray(problem.space.to_physical(state["u"]))
             new["history"].append({
                 "iteration": k,
                 "objective": one(objective),
@@ -258,8 +284,8 @@ def run_loop(
                 "feasible": bool(feasible[0]) if K == 1 else [bool(v) for v in feasible],
                 "refused": (not bool(ok[0])) if K == 1 else [not bool(v) for v in ok],
                 "rho": state["rho"],
-                "design": (problem.space.as_dict(aux["x"][0]) if K == 1
-                           else [problem.space.as_dict(aux["x"][i]) for i in range(K)]),
+                "design": (problem.space.as_dict(x_eval[0]) if K == 1
+                           else [problem.space.as_dict(x_eval[i]) for i in range(K)]),
                 "margins": ({c: _f(margins[0][j]) for j, c in enumerate(problem.constraints)} if K == 1
                             else [{c: _f(margins[i][j]) for j, c in enumerate(problem.constraints)}
                                   for i in range(K)]),

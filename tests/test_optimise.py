@@ -8,6 +8,7 @@ import json
 import math
 from pathlib import Path
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -226,6 +227,28 @@ def test_nan_steps_are_refused(tmp_path):
             assert math.isfinite(h["objective"]) and math.isfinite(h["gradient_norm"])
     assert res["optimum"]["design"]["control.r_kg"] <= _NaNProblem.threshold
     assert math.isfinite(res["optimum"]["objective"])
+
+
+class _RaisingProblem(Problem):
+    """The solve raises (as lineax does on a non-finite input) for r above a threshold."""
+
+    threshold = 700.0
+
+    def statistics(self, p, roads):
+        st, peaks, ok, ch = super().statistics(p, roads)
+        st = dict(st, rms_tire_load_N=eqx.error_if(st["rms_tire_load_N"], p.control.r_kg > self.threshold,
+                                                   "non-finite input (test)"))
+        return st, peaks, ok, ch
+
+
+def test_raising_solves_are_refused(tmp_path):
+    s = linear_settings(tmp_path, **{"optimiser.iterations": 8, "optimiser.max_refusals": 20})
+    logs = []
+    res = optimise(s, problem=_RaisingProblem(s), progress=False, figures=False, log=logs.append)
+    refused = [h for h in res["history"] if h["refused"]]
+    assert refused and all(h["objective"] is None for h in refused)
+    assert any("the solve raised" in m for m in logs)
+    assert res["optimum"]["design"]["control.r_kg"] <= _RaisingProblem.threshold
 
 
 def test_nan_initial_design_is_an_error(tmp_path):
