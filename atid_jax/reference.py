@@ -22,7 +22,11 @@ affine) law. A mode assigns
 
 Each segment is integrated by ``solve_ivp`` (stiff: Radau by default) with terminal
 ``events`` for every switching surface that can end the mode, with directions chosen so that
-the surface the segment starts on can not re-trigger at once:
+the surface the segment starts on can not re-trigger at once. Each surface is moved by a
+hysteresis ``eta`` (``HYSTERESIS = 1e-9`` times the switch's scale) to the far side of the
+current mode (gap: ``|u| = a + eta``; contact: ``|u| = a - eta``; stick: ``|X| = L + eta``;
+slip: ``d v = -eta``), so that a segment never starts on, or a hair beyond, its own exit
+surface (a grazing contact would otherwise be missed by the sign-change detection):
 
 =========================  ================================  =====================================
 element / mode             event function (direction)         new mode
@@ -82,6 +86,15 @@ samples, re-implemented here in scalar Python).
 
 The generic machinery (`HybridSystem`, `integrate_hybrid`) is also used by `CoulombOscillator`,
 a 1-DOF mass with Coulomb friction that the tests check against a hand-solved answer.
+
+Usage::
+
+    run = simulate_exact_seed("pf", p, seed=0)           # or simulate_exact(model, p, road)
+    atid_jax.metrics.per_seed_metrics(run.channels)      # same channels and save times as JAX
+    run.stats                                            # segments, mode changes, cost
+
+`make_smoothed_solver` runs the smoothed JAX model on the same roads with given widths (one
+vmapped batch), for the comparison in ``benchmarks/smoothing_error.py``.
 """
 
 from __future__ import annotations
@@ -105,6 +118,10 @@ __all__ = [
     "simulate_exact",
     "simulate_exact_seed",
     "CoulombOscillator",
+    "WIDTH_FIELDS",
+    "widths_of",
+    "make_smoothed_solver",
+    "relative_error",
 ]
 
 # same channel names and order as atid_jax.suspension.Quantities
@@ -179,8 +196,10 @@ class RoadNP:
 class HybridSystem:
     """Interface of a piecewise-smooth system for `integrate_hybrid`.
 
-    A subclass sets ``kinds`` (one of ``DZ``/``FR`` per switch; ``None`` for a switch that is
-    frozen, e.g. a zero clearance) and implements
+    A subclass sets ``names`` and ``kinds`` (one of ``DZ``/``FR`` per switch; ``None`` for a
+    switch frozen in the branch ``frozen_mode[i]``, e.g. a zero clearance), ``switch_scales``
+    (the hysteresis of each switch is `HYSTERESIS` times its scale), optionally ``max_step``,
+    and implements
 
     * ``evaluate(t, w, mode) -> (dw, values)``: the vector field in `mode` and, per switch,
       ``(u, a)`` for a dead-zone, ``(v,)`` for a slipping friction and ``(X, L)`` for a stuck
@@ -332,7 +351,7 @@ def integrate_hybrid(
     rtol: float = 1e-9,
     atol=1e-12,
     max_step: float | None = None,
-    max_events: int = 10_000_000,
+    max_segments: int = 10_000_000,
     t0: float = 0.0,
     log_events: bool = False,
 ) -> HybridResult:
@@ -359,8 +378,8 @@ def integrate_hybrid(
     events: list = []
     stuck_at_same_t = 0
     while t < t_end:
-        if n_seg > max_events:
-            raise RuntimeError(f"more than {max_events} mode changes before t = {t:g}")
+        if n_seg > max_segments:
+            raise RuntimeError(f"more than {max_segments} mode changes before t = {t:g}")
         funcs, tags = _events(system, mode)
         m = mode
 
@@ -368,8 +387,7 @@ def integrate_hybrid(
             return system._cached(tt, ww, m)[0]
 
         sel = t_save[idx:]
-        # the end time is always evaluated so a segment can be continued from its last state
-        t_eval = sel if (sel.size and sel[-1] == t_end) else np.append(sel, t_end)
+        t_eval = sel if (sel.size and sel[-1] == t_end) else np.append(sel, t_end)  # never empty
         kw = dict(t_eval=t_eval, events=funcs or None, rtol=rtol, atol=atol, max_step=max_step)
         try:
             sol = solve_ivp(fun, (t, t_end), w, method=method, **kw)

@@ -18,9 +18,10 @@ median of --repeats calls after one warm call:
     for each --checkpoints (None = diffrax's default, ~log(max_steps) checkpoints);
   * forward mode: `jax.jacfwd` (6 tangents pushed together) with diffrax.ForwardMode;
   * BacksolveAdjoint (continuous adjoint: solves the adjoint ODE backwards): diffrax refuses
-    it with `SaveAt(fn=...)`, as `simulate.solve` saves; so it is also run on a copy of the solve
-    that saves the states and evaluates the outputs afterwards (parameters as diffrax `args`),
-    next to the default adjoint on that same copy;
+    it with `SaveAt(fn=...)`, as `simulate.solve` saves. With --backsolve-states it is also run
+    on a copy of the solve that saves the states and evaluates the outputs afterwards (parameters
+    and road as diffrax `args`), next to the default adjoint on that same copy (with kvaerno5 the
+    BacksolveAdjoint compile did not finish in 6.5 CPU minutes on 2 cores; try --method tsit5);
   * finite differences: central FD = 12 extra forward solves. For JAX that is 12 x forward
     by construction; for SciPy one forward solve of benchmarks/scipy_model.py (RK45 and
     LSODA, one seed, --scipy-duration s) is timed and scaled to seeds x duration x 13.
@@ -289,6 +290,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-forward-mode", action="store_true")
     ap.add_argument("--backsolve", action=argparse.BooleanOptionalAction, default=None,
                     help="include BacksolveAdjoint (default: yes, no with --quick)")
+    ap.add_argument("--backsolve-states", action="store_true",
+                    help="also run BacksolveAdjoint on a copy of the solve that saves the states "
+                         "(slow: with kvaerno5 its compile ran > 6 CPU min without finishing)")
     ap.add_argument("--scipy-methods", nargs="+", default=["RK45", "LSODA"])
     ap.add_argument("--scipy-duration", type=float, default=0.5)
     ap.add_argument("--memory-durations", nargs="*", type=float, default=[10.0, 20.0, 80.0])
@@ -366,6 +370,7 @@ def main(argv=None) -> int:
     if args.backsolve is not False:
         # as simulate.solve does it (SaveAt(fn=...)): refused by diffrax, recorded as such
         measure("reverse, BacksolveAdjoint", vg, dfx.BacksolveAdjoint())
+    if args.backsolve_states:
         # states saved, outputs evaluated afterwards, parameters as diffrax args
         measure("reverse, BacksolveAdjoint (states saved)",
                 jax.value_and_grad(make_objective_states(p, roads, refs, dfx.BacksolveAdjoint())))

@@ -1,22 +1,26 @@
 """Smoothing error of the JAX model, measured against the exact non-smooth reference.
 
 For each model (sf, pf), control gain r (0 and the config's r) and road seed, the smoothed
-JAX model (`atid_jax.simulate.solve`, the config's solver) is run with every smoothing width
-scaled by a common factor (10, 1, 0.1, 0.01 of the config's widths) and with the candidate
-widths (CANDIDATES below), in one vmapped batch per model; the exact event-driven reference
+JAX model (`atid_jax.simulate.solve`, the config's solver and tolerances) is run with
+  * every smoothing width scaled by a common factor (10, 1, 0.1, 0.01 of the config's),
+  * each width alone divided by 10 (which width matters), and
+  * the candidate width sets (CANDIDATES below),
+all in one vmapped batch per model; the exact event-driven reference
 (`atid_jax.reference.simulate_exact`: true stick-slip, exact dead-zones and clip) is run on
-the same road. Reported: the relative error of every RMS metric of `atid_jax.metrics.METRICS`
-over the saved samples after the transient (the three headline ones in the printed table:
-body acceleration, tyre load, actuator power; the power is zero, so undefined, at r = 0).
+the same roads. Reported: the relative error of every RMS metric of `atid_jax.metrics.METRICS`
+over the saved samples after the transient (max over seeds), and the largest error of the
+body-acceleration, tyre-load and power RMS over 1 s sub-windows (--window). The power (and
+motor torque) is zero at r = 0, so its relative error is undefined there ("-").
 
 Confounders measured in the same run:
   * solver error of the JAX model: the same batch at a tight tolerance (--tight-rtol) for the
-    config widths and the candidates; its difference from the default-tolerance run
-    is the part of the error that is not smoothing;
+    config widths and the candidates; its difference from the default-tolerance run is the
+    part of the error that is not smoothing;
   * error of the reference itself: one (seed, r) case again at rtol / 10.
 
-    python benchmarks/smoothing_error.py             # 2 seeds x 5 s (1 s transient), ~1 h CPU
+    python benchmarks/smoothing_error.py             # 2 seeds x 5 s (1 s transient), ~10 min CPU
     python benchmarks/smoothing_error.py --quick     # sf, 1 seed x 2 s, factors 1 and 0.01
+    ... --ref-cache DIR                              # keep / reuse the reference runs
 writes benchmarks/smoothing_error.json (--out) and prints Markdown tables (docs/smoothing.md).
 """
 

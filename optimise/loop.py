@@ -59,7 +59,7 @@ def make_optimiser(spec: OptimiserSpec, iterations: int) -> optax.GradientTransf
 _UNITS = {
     "motor_peak_torque": "N·m", "motor_rms_torque": "N·m", "motor_speed": "rad/s", "motor_power": "W",
     "working_space": "m", "tire_load": "N", "flywheel_realisable": "kg·m²", "flywheel_mass": "kg",
-    "preload_friction": "N·m",
+    "preload_friction": "N·m", "linear_damping": "1",
 }
 
 
@@ -73,6 +73,7 @@ def _limit(problem: Problem, name: str, der: dict) -> float:
         "tire_load": der.get("static_tire_load_N", math.nan),
         "flywheel_realisable": s.flywheel.min_inertia_kgm2, "flywheel_mass": s.flywheel.mass_limit_kg,
         "preload_friction": der.get("min_static_friction_Nm", math.nan),
+        "linear_damping": lim["min_damping_ratio"],
     }[name]
 
 

@@ -88,7 +88,7 @@ def frequency(curves: dict) -> Figure:
             est, ex, color = c.get("h1"), c.get("exact"), c.get("color")
             if est is not None:
                 ax.plot(est.f_hz, est.gain[key], "-", color=color, label=f"{label}: H1 (fresh roads)")
-                lo, hi = est.lower[key], est.upper[key]
+                lo, hi = np.maximum(est.lower[key], 0.0), est.upper[key]
                 if np.all(np.isfinite(lo)):
                     ax.fill_between(est.f_hz, lo, hi, color=color, alpha=0.15, lw=0)
             if ex is not None:

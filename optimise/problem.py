@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from atid_jax.linear import exact_rms
+from atid_jax.linear import exact_rms, state_space
 from atid_jax.params import Params
 from atid_jax.simulate import roads_for_seeds, solve
 
@@ -65,6 +65,17 @@ H1_CHANNELS = ("road_velocity_m_s", "body_acc_m_s2", "tire_load_N")
 _PROJECTION_TARGET = 1e-9  # the projection aims just inside the feasible side (margin >= 0 exactly)
 _PROJECTION_SWEEPS = 8
 _TINY = 1e-30  # inside sqrt(mean square): keeps d rms / d x finite where a channel is exactly 0 (r = 0)
+
+
+def least_damping_ratio(p: Params) -> Array:
+    """Least damping ratio -Re(s) / |s| of the poles of the linear ATID (road filter excluded).
+
+    A large compensation r lowers the damping of the slow body/inerter mode (0.2-0.5 Hz), which
+    the short random-road records of the optimisation cannot resolve; this keeps it in view.
+    """
+    A = state_space(p)["A"][:6, :6]
+    ev = jnp.linalg.eigvals(A)
+    return jnp.min(-jnp.real(ev) / jnp.abs(ev))
 
 
 def _rms(x: Array) -> Array:
@@ -163,6 +174,9 @@ class Problem:
         if name == "preload_friction":
             v = p.screw.static_friction_Nm
             return v / der["min_static_friction_Nm"] - 1.0, v
+        if name == "linear_damping":
+            v = least_damping_ratio(p)
+            return v / lim["min_damping_ratio"] - 1.0, v
         v, limit = {
             "motor_peak_torque": (k * st["rms_command_torque_Nm"], lim["motor_peak_torque_Nm"]),
             "motor_rms_torque": (st["rms_motor_torque_Nm"], lim["motor_rms_torque_Nm"]),

@@ -114,6 +114,8 @@ def _merge(train: dict, val: dict, problem: Problem) -> dict:
         "metrics": train["metrics"],
         "validation_metrics": val["metrics"],
         "derived": train["derived"],
+        "solve_ok": train["ok"],
+        "validation_solve_ok": val["ok"],
     }
     out.update({k: v for k, v in train["metrics"].items() if k.startswith("rms_")})
     return out
@@ -209,6 +211,10 @@ def optimise(
     ws = np.concatenate([weights[:1], weights])
     vals, ch = _validate(problem, us, ws)
     timing["validation_s"] = time.perf_counter() - t_val
+    for i, v in enumerate(vals):
+        if not v["ok"]:
+            log(f"warning: the validation solve of design {i} failed or is not finite; its validation "
+                f"values are reported as null")
 
     initial_train = state["records"]["initial"]
     result = {"format": "atid-jax optimise result, v1", "mode": mode}

@@ -59,6 +59,8 @@ CONSTRAINTS: dict[str, tuple[str, bool]] = {
     "flywheel_realisable": ("flywheel inertia J_fly = b (P / 2 pi)^2 - J_screw - J_motor >= minimum", False),
     "flywheel_mass": ("flywheel mass <= mass limit (packaging, unsprung mass)", False),
     "preload_friction": ("screw Coulomb torque >= preload-coupled minimum T_c,min(clearance, lead)", False),
+    "linear_damping": ("least modal damping ratio of the linear part (ideal inerter, same k, c, b, r) "
+                       ">= min_damping_ratio", False),
 }
 
 _OPT_KEYS = {
@@ -382,6 +384,7 @@ def _constraints(src, raw, params: Params) -> ConstraintsSpec:
         "motor_speed_rad_s": float(m.rated_speed_rpm) * 2 * math.pi / 60,
         "motor_power_W": 400.0,
         "working_space_m": 0.05,
+        "min_damping_ratio": 0.1,
     }
     _keys(src, limits_raw, "constraints.limits", set(defaults))
     limits = {k: _num(src, f"constraints.limits.{k}", limits_raw.get(k, v), 0.0, low_open=True)

@@ -31,7 +31,7 @@ LINEAR_DESIGN = {
     "tid.tuned_damping_Ns_m": {"low": 200.0, "high": 3000.0, "scale": "log"},
 }
 LINEAR_CONSTRAINTS = ["motor_peak_torque", "motor_rms_torque", "motor_speed", "motor_power",
-                      "working_space", "tire_load", "flywheel_realisable", "flywheel_mass"]
+                      "working_space", "tire_load", "flywheel_realisable", "flywheel_mass", "linear_damping"]
 
 
 def linear_settings(tmp_path: Path, **over):

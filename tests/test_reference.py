@@ -242,6 +242,12 @@ def test_reference_power_balance(model, duration):
     assert np.abs(balance).max() < 1e-5 * np.abs(d(c["dissipated_energy_J"])).max()
 
 
+def test_channels_match_model_quantities():
+    from atid_jax.suspension import Quantities
+
+    assert ref.CHANNELS == Quantities._fields
+
+
 def test_reference_rejects_linear():
     with pytest.raises(ValueError, match="sf"):
         ref.Suspension("linear", _config(), ref.RoadNP([0.0, 0.0, 0.0], 1e-3))
