@@ -140,6 +140,8 @@ def test_pf_gear_friction_gradient(tmp_path):
         "gear.viscous_friction_Nms": {"low": 1.4e-5, "high": 1.4e-3, "scale": "log", "init": 5e-4},
         "control.r_kg": {"low": 0.0, "high": 2500.0, "scale": "linear", "init": 600.0},
     }
-    over = {"solver.duration_s": 0.3, "solver.transient_s": 0.05,
+    # tsit5 (the default solver, docs/solver.md): the implicit solver's adjoint on pf can meet a
+    # diverged Newton iteration in a rejected step (see above); the explicit solver has none
+    over = {"solver.duration_s": 0.3, "solver.transient_s": 0.05, "solver.method": "tsit5",
             "smoothing.screw_speed_width_rad_s": 0.5, "smoothing.contact_force_width_N": 1.0}
     _check_fd(Problem(tiny(tmp_path, model="pf", design=design, **over)))
