@@ -124,28 +124,32 @@ def margins(initial: dict, optimum: dict, targets: dict) -> Figure:
 
 
 def pareto(points: list[dict], paper: dict, passive: dict | None, axes: tuple[str, str],
-           labels: tuple[str, str], extra: list[dict] | None = None) -> Figure:
-    """points: [{"x", "y", "w"}] optima (optimisation roads), paper/passive: {"x", "y"}."""
+           labels: tuple[str, str], extra: list[dict] | None = None, paper_extra: dict | None = None) -> Figure:
+    """points: [{"x", "y", "w"}] optima on the optimisation roads, in weight order; extra: the
+    same designs on fresh roads; paper / paper_extra: the paper's design on both road sets;
+    passive: the exact passive-TID reference (1, 1 by construction)."""
     fig = Figure(figsize=(6.5, 5), layout="constrained")
     ax = fig.subplots()
     xs = np.array([p["x"] for p in points])
     ys = np.array([p["y"] for p in points])
-    order = np.argsort(xs)
-    ax.plot(xs[order], ys[order], "o-", color="tab:blue", label="Pareto front (optimisation roads)")
+    ax.plot(xs, ys, "o-", color="tab:blue", label="optima (optimisation roads), in weight order")
     for p in points:
         ax.annotate(p["w"], (p["x"], p["y"]), textcoords="offset points", xytext=(4, 4), fontsize=7)
     if extra:
         ex = np.array([p["x"] for p in extra])
         ey = np.array([p["y"] for p in extra])
-        o = np.argsort(ex)
-        ax.plot(ex[o], ey[o], "o:", color="tab:cyan", mfc="none", label="same designs, fresh roads")
+        ax.plot(ex, ey, "o:", color="tab:cyan", mfc="none", label="same designs, fresh roads")
     ax.plot([paper["x"]], [paper["y"]], "*", ms=15, color="tab:red",
-            label="paper design (Table 1-2, r = 300 kg)")
+            label="paper design (Tables 1-2, r = 300 kg)")
+    if paper_extra is not None:
+        ax.plot([paper_extra["x"]], [paper_extra["y"]], "*", ms=15, mfc="none", color="tab:red",
+                label="paper design, fresh roads")
     if passive is not None:
-        ax.plot([passive["x"]], [passive["y"]], "D", ms=8, color="k", label="passive TID (r = 0, reference)")
+        ax.plot([passive["x"]], [passive["y"]], "D", ms=8, color="k",
+                label="passive TID, exact linear (the normalisation)")
     ax.set_xlabel(labels[0])
     ax.set_ylabel(labels[1])
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title(f"Trade-off {axes[0]} vs {axes[1]} (normalised by the passive TID)", fontsize=10)
+    ax.set_title(f"Trade-off {axes[0]} vs {axes[1]} (labels: weights {axes[0]}/{axes[1]})", fontsize=10)
     return fig

@@ -295,8 +295,9 @@ def optimise(
                    for i in range(K)]
             extra = [{"x": f["validation_terms"][ax[0]], "y": f["validation_terms"][ax[1]]} for f in front]
             paper = {"x": init["terms"][ax[0]], "y": init["terms"][ax[1]]}
+            paper_v = {"x": init["validation_terms"][ax[0]], "y": init["validation_terms"][ax[1]]}
             passive = {"x": 1.0, "y": 1.0} if set(ax) <= {"body_acc", "tire_load"} else None
-            fig = plots.pareto(pts, paper, passive, ax, (lab[ax[0]], lab[ax[1]]), extra)
+            fig = plots.pareto(pts, paper, passive, ax, (lab[ax[0]], lab[ax[1]]), extra, paper_v)
             _save(fig, out / "pareto.png", figs)
     timing["figures_s"] = time.perf_counter() - t_fig
     timing["total_s"] = time.perf_counter() - t_start

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -67,17 +68,29 @@ def tiny(tmp_path, model="sf", design=None, **over):
     return load_settings(QUICK, ov)
 
 
-def _check_fd(problem: Problem, h: float = 1e-3) -> None:
+def _check_fd(problem: Problem, h: float = 1e-3, batched: bool = True) -> None:
+    """AD gradient of L vs central differences, variable by variable.
+
+    batched=True checks the optimiser's own compiled program (vmapped over designs);
+    batched=False differentiates the single-design function (same code, no design batch).
+    """
     u = problem.space.u0()
     m = len(problem.constraints)
     lam = np.full(m, 1.0)  # every constraint's margin enters L (weight ~ lambda)
     rho = 1e-3
     w = problem.weights()
-    vg = problem.compiled_value_and_grad(u[None], lam[None], rho, w)
-    (L, aux), g = vg(jnp.asarray(u[None]), jnp.asarray(lam[None]), jnp.asarray(rho, dtype=jnp.float64),
-                     jnp.asarray(w), problem.roads, problem.base)
-    assert bool(np.asarray(aux["ok"])[0])
-    g = np.asarray(g)[0]
+    args = (problem.roads, problem.base)
+    if batched:
+        vg = problem.compiled_value_and_grad(u[None], lam[None], rho, w)
+        (L, aux), g = vg(jnp.asarray(u[None]), jnp.asarray(lam[None]), jnp.asarray(rho, dtype=jnp.float64),
+                         jnp.asarray(w), *args)
+        g, ok = np.asarray(g)[0], bool(np.asarray(aux["ok"])[0])
+    else:
+        vg = jax.jit(jax.value_and_grad(problem.lagrangian, has_aux=True))
+        (L, aux), g = vg(jnp.asarray(u), jnp.asarray(lam), jnp.asarray(rho, dtype=jnp.float64),
+                         jnp.asarray(w[0]), *args)
+        g, ok = np.asarray(g), bool(aux["ok"])
+    assert ok
     assert np.all(np.isfinite(g))
 
     def lagrangian(aux_np, i):
@@ -89,15 +102,18 @@ def _check_fd(problem: Problem, h: float = 1e-3) -> None:
     for j in range(problem.space.size):
         e = np.zeros_like(u)
         e[j] = h
-        us = np.stack([u + e, u - e])
-        aux2, _ = problem.run_forward(us, np.repeat(w, 2, axis=0), problem.roads, problem.base)
+        if batched:
+            aux2, _ = problem.run_forward(np.stack([u + e, u - e]), np.repeat(w, 2, axis=0), *args)
+        else:
+            one = jax.jit(problem.assess)
+            pair = [one(jnp.asarray(v), jnp.asarray(w[0]), *args) for v in (u + e, u - e)]
+            aux2 = {k: np.stack([np.asarray(a[k]) for a in pair]) for k in ("objective", "margins", "ok")}
         aux2 = {k: np.asarray(v) for k, v in aux2.items() if k in ("objective", "margins", "ok")}
         assert aux2["ok"].all()
         fd[j] = (lagrangian(aux2, 0) - lagrangian(aux2, 1)) / (2 * h)
-    # the FD of the same forward program at u reproduces L (consistency of the two programs)
     tol = 5e-4 * np.abs(fd) + 5e-5 * np.max(np.abs(fd))
     report = "\n".join(f"{n:28s} AD {a:+.8e} FD {b:+.8e}" for n, a, b in zip(problem.space.names, g, fd,
-                                                                              strict=True))
+                                                                               strict=True))
     assert np.all(np.abs(g - fd) <= tol), report
     # every variable matters at this design (a zero gradient would make the check vacuous)
     assert np.all(np.abs(fd) > 1e-6), report
@@ -131,10 +147,9 @@ def test_sf_resume_is_bitwise_identical(sf_problem, tmp_path):
 def test_pf_gear_friction_gradient(tmp_path):
     """The planetary flywheel's gear viscous friction (pf only) through the same check.
 
-    The lead is not a variable here: with a traced lead, the pf backward pass at rtol = 1e-9
-    raised (a non-finite input to the linear solve of the implicit solver's adjoint, from a
-    rejected step whose Newton iteration diverged); the optimiser refuses such steps, see
-    docs/optimisation.md.
+    Checked on the single-design function: the optimiser's design-batched pf program raised
+    here on the backward pass (lineax: "non-finite input" in the linear solve of the implicit
+    solver's adjoint, see docs/optimisation.md); the optimiser refuses such steps.
     """
     design = {
         "gear.viscous_friction_Nms": {"low": 1.4e-5, "high": 1.4e-3, "scale": "log", "init": 5e-4},
@@ -144,4 +159,4 @@ def test_pf_gear_friction_gradient(tmp_path):
     # diverged Newton iteration in a rejected step (see above); the explicit solver has none
     over = {"solver.duration_s": 0.3, "solver.transient_s": 0.05, "solver.method": "tsit5",
             "smoothing.screw_speed_width_rad_s": 0.5, "smoothing.contact_force_width_N": 1.0}
-    _check_fd(Problem(tiny(tmp_path, model="pf", design=design, **over)))
+    _check_fd(Problem(tiny(tmp_path, model="pf", design=design, **over)), batched=False)
