@@ -7,14 +7,14 @@ so they are safe in scripts, threads and notebooks (where a returned Figure disp
 
 from __future__ import annotations
 
-import os
-import tempfile
+import io
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 
 from . import frf as frf_mod
+from .files import write_bytes_atomic
 
 __all__ = [
     "LABELS",
@@ -233,15 +233,8 @@ def comparison_bars_figure(comp, metrics=("rms_body_acc_m_s2", "rms_tire_load_N"
 def save_figure(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
     """Save `fig` to `path` atomically (temp file in the same folder, then rename)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=path.suffix)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=dpi, format=path.suffix.lstrip(".") or "png")
+    write_bytes_atomic(path, buf.getvalue())
     return path
 

@@ -14,6 +14,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from atid_jax.files import write_text_atomic
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 
@@ -161,10 +163,7 @@ def write_json(path: str | Path, results: Any) -> Path:
     """Write {"machine": machine_info(), "results": results} to `path` (atomically)."""
     path = Path(path)
     obj = {"machine": machine_info(), "results": _jsonable(results)}
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
-    os.replace(tmp, path)
-    return path
+    return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
 
 
 def fmt_table(rows: list[dict[str, Any]], columns: list[tuple[str, str, str]]) -> str:

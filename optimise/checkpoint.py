@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +20,7 @@ import jax
 import numpy as np
 
 from atid_jax.errors import ConfigError
+from atid_jax.files import write_bytes_atomic
 
 __all__ = ["save", "load", "CHECKPOINT_NAME"]
 
@@ -51,17 +50,7 @@ def save(path: str | Path, state: dict[str, Any], opt_state, digest: str, mode: 
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(buf.getvalue())
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_bytes_atomic(path, buf.getvalue())
 
 
 def load(path: str | Path, opt_state_template, digest: str, mode: str) -> tuple[dict[str, Any], Any]:

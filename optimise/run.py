@@ -22,8 +22,8 @@ import numpy as np
 
 import atid_jax  # noqa: F401  (float64)
 from atid_jax import frf
-from atid_jax.commands._common import write_json_atomic
 from atid_jax.errors import AtidError, ConfigError
+from atid_jax.files import write_json_atomic
 from atid_jax.params import as_dict
 from atid_jax.provenance import versions
 

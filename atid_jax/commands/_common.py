@@ -3,13 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
-import tempfile
 import warnings
-from pathlib import Path
-from typing import Any
 
 from ..config import check_value, default_config_path, load_config
 from ..errors import ConfigError, ConfigWarning
@@ -92,24 +87,6 @@ def params_from_args(args: argparse.Namespace) -> Params:
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return params
-
-
-def write_json_atomic(path: str | Path, obj: Any) -> None:
-    """Write JSON to `path` atomically (temp file in the same folder, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh, indent=2, sort_keys=False)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def format_table(rows: list[tuple[str, ...]], header: tuple[str, ...]) -> str:

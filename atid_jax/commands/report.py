@@ -21,7 +21,8 @@ import numpy as np
 
 from ..config import default_config_path, read_toml
 from ..errors import ConfigError
-from ._common import add_config_args, positive_int, write_json_atomic
+from ..files import write_json_atomic, write_text_atomic
+from ._common import add_config_args, positive_int
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -803,7 +804,7 @@ def run(args: argparse.Namespace) -> int:
     from .. import plots
     from ..provenance import provenance
     from ..studies import STUDIES, compare_models, run_study, sweep
-    from .sweep import _write_text_atomic, sweep_csv
+    from .sweep import sweep_csv
 
     t_start = time.perf_counter()
     cpu_start = os.times()
@@ -872,7 +873,7 @@ def run(args: argparse.Namespace) -> int:
         }
         plots.save_figure(plots.ratio_figure(res, st), out / figs["ratio"])
         plots.save_figure(plots.characteristics_figure(res, None, st), out / figs["characteristics"])
-        _write_text_atomic(out / "figures" / f"study{st.number}_{key}.csv", sweep_csv(res))
+        write_text_atomic(out / "figures" / f"study{st.number}_{key}.csv", sweep_csv(res))
         lines, facts = _study_section(st, res, figs, p)
         study_sections += lines
         study_facts[key] = facts
@@ -919,7 +920,7 @@ def run(args: argparse.Namespace) -> int:
     write_json_atomic(fig_dir / "report_results.json", results_json)
     summary = _summary(comp_facts, study_facts, asm_facts, STUDIES)
     text = _header(settings, p, timings, failures, _command(args)) + summary + body + _footer(settings)
-    _write_text_atomic(out / "REPORT.md", "\n".join(text) + "\n")
+    write_text_atomic(out / "REPORT.md", "\n".join(text) + "\n")
     print(f"wrote {out / 'REPORT.md'} ({total:.0f} s wall, {cpu_s:.0f} s CPU)")
     return 0
 

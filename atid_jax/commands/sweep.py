@@ -12,12 +12,11 @@ import argparse
 import csv
 import io
 import json
-import os
-import tempfile
 from pathlib import Path
 
 from ..errors import ConfigError
-from ._common import add_config_args, format_table, params_from_args, positive_int, write_json_atomic
+from ..files import write_json_atomic, write_text_atomic
+from ._common import add_config_args, format_table, params_from_args, positive_int
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -56,21 +55,6 @@ def _study_for(model: str, param: str):
     from ..studies import STUDIES
 
     return next((s for s in STUDIES.values() if s.param == param and s.model == model), None)
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def sweep_csv(result) -> str:
@@ -113,7 +97,7 @@ def write_outputs(result, out: str | Path, study=None, stem: str | None = None) 
     obj = result.to_json(include_frf=True)
     obj["provenance"] = provenance(result.params)
     write_json_atomic(paths["json"], obj)
-    _write_text_atomic(paths["csv"], sweep_csv(result))
+    write_text_atomic(paths["csv"], sweep_csv(result))
     plots.save_figure(plots.ratio_figure(result, study), paths["ratio_figure"])
     values = study.characteristic_values if study is not None else result.values[:6]
     plots.save_figure(plots.characteristics_figure(result, values, study), paths["characteristics_figure"])

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..commands._common import write_json_atomic
+from ..files import write_json_atomic
 from . import residual as rs
 from .drive import DRIVE_PARAMETERS, SCREW_PARAMETERS, axial_equivalents
 from .loop import IdentifyResult, Stage, parameters_of
