@@ -27,6 +27,12 @@ NO_SCREW_NONLINEARITY = [
     "screw.viscous_friction_Nms=0.0",
     "motor.limits_enabled=false",
 ]
+# The two rigid-limit tests below need the contact and mesh modes to be faster than the friction
+# switch. With the paper's sharp widths (0.005 rad/s) the screw-friction torque flips sign within
+# ~10 us, shorter than the 22 kHz contact period, so the limit is reached only at far stiffer
+# contacts, and kvaerno5's Newton iteration collapses its step on the pf. The limit itself does
+# not depend on the width, so both sides of each comparison use the same, wider one.
+WIDE_FRICTION = ["smoothing.screw_speed_width_rad_s=0.5", "smoothing.planet_speed_width_rad_s=0.5"]
 
 
 def rel_diff(a, b):
@@ -70,7 +76,7 @@ def test_pf_converges_to_sf_as_mesh_rigid_and_frictionless():
     """PF -> SF as k_r -> inf, g_r -> 0, T_fpm, T_fpv -> 0."""
     # rtol 1e-6: the 18 kHz rigid-mesh mode makes tighter tolerances very costly, and the
     # solver error stays far below the differences measured here
-    base = SHORT + ['solver.method="kvaerno5"', "solver.rtol=1e-6", "solver.atol=1e-9"]
+    base = SHORT + WIDE_FRICTION + ['solver.method="kvaerno5"', "solver.rtol=1e-6", "solver.atol=1e-9"]
     sf = run_monte_carlo("sf", load_config(overrides=base))
     # critically damped mesh: the stiff mode is then non-oscillatory and cheap for the implicit solver
     rigid = [
@@ -112,6 +118,7 @@ def test_driven_bench_rigid_sf_force():
     for ks in (1e9, 1e10):
         p = load_config(
             overrides=TIGHT
+            + WIDE_FRICTION
             + [
                 "solver.atol=1e-12",
                 "screw.clearance_m=0.0",
