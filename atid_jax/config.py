@@ -23,6 +23,7 @@ from .params import SECTIONS, Params, Rule, field_names, rule_of
 
 __all__ = [
     "load_config", "parse_override", "from_dict", "default_config_path", "read_toml", "check_value",
+    "check_field",
     "UNIT_FACTOR", "MIN_SAVED_SAMPLES",
 ]
 
@@ -257,6 +258,19 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     return sec, name, value
 
 
+def check_field(sec: Any, name: Any, where: str) -> tuple[str, str]:
+    """(sec, name) if `sec.name` is a parameter of `Params`, else a `ConfigError` that starts
+    with `where` (e.g. "--set 'a.b=1'") and lists what exists. The one place that resolves a
+    "section.name" key typed by a user (--set, sweep --param, optimiser [design])."""
+    if sec not in SECTIONS:
+        raise ConfigError(f"{where}: unknown section {_short(sec)}; expected one of {', '.join(SECTIONS)}")
+    if name not in field_names(sec):
+        raise ConfigError(
+            f"{where}: unknown key {sec}.{_label(name)}; expected one of {', '.join(field_names(sec))}"
+        )
+    return sec, name
+
+
 def load_config(
     path: str | Path | None = None, overrides: Iterable[str] = ()
 ) -> Params:
@@ -267,15 +281,7 @@ def load_config(
     overrides = list(overrides)
     for text in overrides:
         sec, name, value = parse_override(text)
-        if sec not in SECTIONS:
-            raise ConfigError(
-                f"--set {_short(text)}: unknown section {sec!r}; expected one of {', '.join(SECTIONS)}"
-            )
-        if name not in field_names(sec):
-            raise ConfigError(
-                f"--set {_short(text)}: unknown key {sec}.{_label(name)}; "
-                f"expected one of {', '.join(field_names(sec))}"
-            )
+        check_field(sec, name, f"--set {_short(text)}")
         table = raw.setdefault(sec, {})
         if not isinstance(table, dict):
             raise ConfigError(f"{path}: [{sec}] must be a table, got {_short(table)}")

@@ -24,9 +24,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from atid_jax.config import from_dict, read_toml
+from atid_jax.config import check_field, from_dict, read_toml
 from atid_jax.errors import ConfigError
-from atid_jax.params import SECTIONS, Params, field_names, rule_of
+from atid_jax.params import SECTIONS, Params, rule_of
 
 __all__ = [
     "Variable",
@@ -252,9 +252,7 @@ def _variables(src: str, raw: dict, params: Params, model: str) -> tuple[Variabl
             raise ConfigError(
                 f"{src}: [design] key {name!r}: expected \"section.field\", e.g. \"screw.lead_m\""
             )
-        sec, fld = name.split(".")
-        if sec not in SECTIONS or fld not in field_names(sec):
-            raise ConfigError(f"{src}: [design] {name!r} is not a parameter of the model config")
+        sec, fld = check_field(*name.split("."), f"{src}: [design] {name!r}")
         rule = rule_of(sec, fld)
         if _is_static(sec, fld):
             raise ConfigError(f"{src}: [design] {name!r} is not a numeric (differentiable) parameter")

@@ -82,6 +82,8 @@ def test_shipped_configs_load():
         ({"design": {"solver.rtol": {"low": 1e-6, "high": 1e-3}}}, "not a numeric"),
         ({"design": {"screw.lead_m": {"low": 0.004, "high": 0.02, "scale": "cubic"}}}, "scale"),
         ({"optimiser.bogus": 1}, "unknown key optimiser.bogus"),
+        ({"design": {"screw.friction": {"low": 0.1, "high": 0.3}}}, "unknown key screw.friction"),
+        ({"design": {"chassis.mass": {"low": 1.0, "high": 2.0}}}, "unknown section 'chassis'"),
         ({"constraints.enabled": ["motor_torque"]}, "constraints.enabled"),
         ({"objective.body_acc": 0.0, "objective.tire_load": 0.0}, "all zero"),
         ({"optimise.engine": "exact", "optimise.model": "sf"}, "needs optimise.model"),
