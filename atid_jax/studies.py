@@ -31,6 +31,7 @@ import math
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from typing import Any
 
 import equinox as eqx
@@ -40,9 +41,10 @@ import numpy as np
 
 from . import frf as frf_mod
 from . import metrics as metrics_mod
-from .config import check_value
+from .chunks import ChunkStore
+from .config import check_field, check_value
 from .errors import ConfigError, SolverError
-from .params import SECTIONS, Params, as_dict, field_names, rule_of
+from .params import SECTIONS, Params, as_dict, rule_of
 from .simulate import Run, check, roads_for_seeds, solve
 
 __all__ = [
@@ -74,15 +76,7 @@ def parse_param(param: str) -> tuple[str, str]:
     """``"section.name"`` -> (section, name), or a `ConfigError` saying what is sweepable."""
     if not isinstance(param, str) or param.count(".") != 1:
         raise ConfigError(f"--param {param!r}: expected SECTION.NAME, e.g. screw.static_friction_Nm")
-    sec, name = param.split(".")
-    if sec not in SECTIONS:
-        raise ConfigError(
-            f"--param {param!r}: unknown section {sec!r}; expected one of {', '.join(SECTIONS)}"
-        )
-    if name not in field_names(sec):
-        raise ConfigError(
-            f"--param {param!r}: unknown key {sec}.{name}; expected one of {', '.join(field_names(sec))}"
-        )
+    sec, name = check_field(*param.split("."), f"--param {param!r}")
     if sec in _UNSWEEPABLE:
         raise ConfigError(f"--param {param!r}: [{sec}] cannot be swept: {_UNSWEEPABLE[sec]}")
     field = next(f for f in dataclasses.fields(SECTIONS[sec]) if f.name == name)
@@ -246,18 +240,29 @@ def _chunks(values: np.ndarray, chunk: int) -> list[tuple[np.ndarray, int]]:
     return out
 
 
-def _run_chunked(model, p, param, values, roads, chunk, workers, bar, compile_times):
-    """Run `sweep_program` over `values` in chunks; concatenate the results on the value axis."""
+def _run_chunked(model, p, param, values, roads, chunk, workers, bar, compile_times, store=None):
+    """Run `sweep_program` over `values` in chunks; concatenate the results on the value axis.
+
+    With a `ChunkStore`, chunks finished by an earlier (interrupted) run are read back instead of
+    recomputed, and every chunk computed here is written as soon as it is done.
+    """
     parts = _chunks(values, chunk)
-    t0 = time.perf_counter()
-    compiled, _ = _compiled(model, batched_params(p, param, parts[0][0]), roads)
-    compile_times.append(time.perf_counter() - t0)
+    compiled = None
 
     def go(item):
         vals, n = item
-        out = compiled(model, batched_params(p, param, vals), roads)
-        out = jax.tree_util.tree_map(lambda a: np.asarray(a)[:n], out)
-        return out, n
+        out = store.load(model, param, vals) if store is not None else None
+        if out is None:
+            out = compiled(model, batched_params(p, param, vals), roads)
+            out = jax.tree_util.tree_map(np.asarray, out)
+            if store is not None:
+                store.save(model, param, vals, out)
+        return jax.tree_util.tree_map(lambda a: a[:n], out), n
+
+    if store is None or not all(store.has(model, param, vals) for vals, _ in parts):
+        t0 = time.perf_counter()
+        compiled, _ = _compiled(model, batched_params(p, param, parts[0][0]), roads)
+        compile_times.append(time.perf_counter() - t0)
 
     results = []
     if workers <= 1 or len(parts) == 1:
@@ -309,6 +314,7 @@ class SweepResult:
     compile_s: float
     run_s: float
     params: Params
+    resumed_chunks: int = 0  # chunks read back from a checkpoint instead of computed
 
     @property
     def ratio_per_seed(self) -> dict[str, np.ndarray]:
@@ -390,6 +396,14 @@ def _frf_of(out, p: Params, segment_s: float) -> frf_mod.H1Estimate:
     )
 
 
+def _store(checkpoint, p: Params, seeds: np.ndarray, chunk: int) -> ChunkStore | None:
+    """The chunk store of a run (None: no checkpointing); its key covers config, seeds and chunk."""
+    if checkpoint is None:
+        return None
+    ctx = {"config": as_dict(p), "seeds": [int(s) for s in seeds], "chunk": int(chunk)}
+    return ChunkStore(checkpoint, ctx)
+
+
 def _seeds_of(p: Params, seeds) -> np.ndarray:
     if seeds is None:
         return np.arange(p.solver.first_seed, p.solver.first_seed + p.solver.seeds)
@@ -411,6 +425,7 @@ def sweep(
     raise_on_failure: bool = True,
     segment_s: float = frf_mod.DEFAULT_SEGMENT_S,
     reference: str | None = None,
+    checkpoint: str | Path | None = None,
 ) -> SweepResult:
     """Sweep `param` over `values` for `model` (vmapped values x seeds), with its reference.
 
@@ -418,6 +433,8 @@ def sweep(
     chunk: values per compiled call (default `DEFAULT_CHUNK`); workers: threads running chunks.
     raise_on_failure: raise `SolverError` naming every failed value; else keep NaN and list them
     in ``failures``.
+    checkpoint: a folder for the finished chunks (`atid_jax.chunks.ChunkStore`): a rerun with the
+    same arguments resumes from them, to the bitwise-identical result.
     """
     values = parse_values(param, values)
     ref = reference if reference is not None else reference_model(model, param)
@@ -428,6 +445,7 @@ def sweep(
     if chunk < 1:
         raise ConfigError(f"chunk = {chunk}: expected an integer >= 1")
     roads = roads_for_seeds(p, jnp.asarray(seeds, dtype=jnp.uint32))
+    store = _store(checkpoint, p, seeds, chunk)
     ref_values = values if _depends(ref, param) else values[:1]
     bar = None
     if progress:
@@ -438,14 +456,14 @@ def sweep(
     compile_times: list[float] = []
     t0 = time.perf_counter()
     try:
-        out = _run_chunked(model, p, param, values, roads, chunk, workers, bar, compile_times)
+        out = _run_chunked(model, p, param, values, roads, chunk, workers, bar, compile_times, store)
         ref_key = None
         if len(ref_values) == 1:  # the reference does not depend on the swept value: reuse it
             ref_key = (ref, json.dumps(as_dict(p), sort_keys=True), tuple(int(s) for s in seeds), segment_s)
         ref_out = _REFERENCE_CACHE.get(ref_key) if ref_key is not None else None
         if ref_out is None:
             ref_out = _run_chunked(ref, p, param, ref_values, roads, chunk,
-                                   workers, bar, compile_times)
+                                   workers, bar, compile_times, store)
             if ref_key is not None:
                 _REFERENCE_CACHE[ref_key] = ref_out
         elif bar is not None:
@@ -469,6 +487,7 @@ def sweep(
         frf=_frf_of(out, p, segment_s), reference_frf=_frf_of(ref_out, p, segment_s),
         failures=failures, num_steps=out["num_steps"], reference_num_steps=ref_out["num_steps"],
         compile_s=sum(compile_times), run_s=total - sum(compile_times), params=p,
+        resumed_chunks=store.loaded if store is not None else 0,
     )
 
 
@@ -549,6 +568,7 @@ class ComparisonResult:
     compile_s: float
     run_s: float
     params: Params
+    resumed_chunks: int = 0  # chunks read back from a checkpoint instead of computed
 
     def estimates(self, model: str) -> dict[str, list[metrics_mod.Estimate]]:
         return {k: _estimates(v) for k, v in self.metrics[model].items()}
@@ -592,13 +612,18 @@ def compare_models(
     progress: bool = False,
     raise_on_failure: bool = True,
     segment_s: float = frf_mod.DEFAULT_SEGMENT_S,
+    checkpoint: str | Path | None = None,
 ) -> ComparisonResult:
-    """Study 1: every model at every r, one compiled sweep of control.r_kg per model."""
+    """Study 1: every model at every r, one compiled sweep of control.r_kg per model.
+
+    checkpoint: a folder for the finished chunks, as in `sweep`.
+    """
     from .linear import exact_rms
 
     seeds = _seeds_of(p, seeds)
     r_values = parse_values("control.r_kg", r_values)
     roads = roads_for_seeds(p, jnp.asarray(seeds, dtype=jnp.uint32))
+    store = _store(checkpoint, p, seeds, chunk)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -611,7 +636,7 @@ def compare_models(
     try:
         for m in models:
             outs[m] = _run_chunked(m, p, "control.r_kg", r_values, roads, chunk, workers, bar,
-                                   compile_times)
+                                   compile_times, store)
     finally:
         if bar is not None:
             bar.close()
@@ -633,4 +658,5 @@ def compare_models(
         r_values=r_values, models=tuple(models), seeds=seeds, metrics=mets,
         frf={m: _frf_of(o, p, segment_s) for m, o in outs.items()}, exact_rms=exact,
         failures=failures, compile_s=sum(compile_times), run_s=total - sum(compile_times), params=p,
+        resumed_chunks=store.loaded if store is not None else 0,
     )

@@ -162,6 +162,44 @@ def test_pf_gear_extremes_complete(small):
             assert np.all(np.isfinite(res.ratio_per_seed[k]))
 
 
+def test_interrupted_sweep_resumes_to_the_uninterrupted_result(small, tmp_path, monkeypatch):
+    """Stop a checkpointed sweep in its second chunk, rerun it: the result is bit for bit the same."""
+    param, values = "screw.static_friction_Nm", [0.0, 0.1, 0.2, 2.0]  # two chunks of two
+    full = studies.sweep("sf", small, param, values, seeds=2)
+    ckpt = tmp_path / "ckpt"
+    real = studies._compiled
+
+    def interrupting(model, pb, roads):
+        compiled, how = real(model, pb, roads)
+        calls = []
+
+        def call(*a):
+            calls.append(1)
+            if len(calls) == 2:
+                raise KeyboardInterrupt  # as Ctrl-C (or kill) during the second chunk
+            return compiled(*a)
+
+        return call, how
+
+    monkeypatch.setattr(studies, "_compiled", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        studies.sweep("sf", small, param, values, seeds=2, checkpoint=ckpt)
+    monkeypatch.setattr(studies, "_compiled", real)
+    assert len(list(ckpt.glob("sf_*.npz"))) == 1 and not list(ckpt.glob("*.tmp"))
+    resumed = studies.sweep("sf", small, param, values, seeds=2, checkpoint=ckpt)
+    assert resumed.resumed_chunks == 1
+    for k in full.metrics:
+        np.testing.assert_array_equal(resumed.metrics[k], full.metrics[k])
+        np.testing.assert_array_equal(resumed.reference_metrics[k], full.reference_metrics[k])
+    np.testing.assert_array_equal(resumed.num_steps, full.num_steps)
+    for k in full.frf.gain:
+        np.testing.assert_array_equal(resumed.frf.gain[k], full.frf.gain[k])
+    # a changed config is another key: nothing stale is read back
+    other = load_config(REPO / "configs" / "paper.toml", SMALL + ["control.r_kg=250.0"])
+    again = studies.sweep("sf", other, param, values[:2], seeds=2, checkpoint=ckpt)
+    assert again.resumed_chunks == 0
+
+
 # --------------------------------------------------------------------------- the command
 def test_sweep_command_json_and_out(tmp_path, capsys):
     out = tmp_path / "sw"
@@ -183,6 +221,7 @@ def test_sweep_command_json_and_out(tmp_path, capsys):
     csv = (out / "sweep_sf_screw_viscous_friction_Nms.csv").read_text().splitlines()
     assert len(csv) == 3 and csv[0].startswith("screw.viscous_friction_Nms,ratio_rms_body_acc_m_s2")
     assert not list(out.glob("*.tmp"))
+    assert not (out / "checkpoint").exists()  # removed once the outputs are written
 
 
 def test_report_command_writes_text_that_matches_its_results(tmp_path, capsys):
@@ -206,6 +245,7 @@ def test_report_command_writes_text_that_matches_its_results(tmp_path, capsys):
     assert f"| 0.001 | {ratio:.3f} [{lo:.3f}, {hi:.3f}]" in text
     assert results["settings"]["seeds"] == 2 and results["settings"]["transient_s"] == 1.0
     assert "2 road seeds per value" in text
+    assert not (tmp_path / "checkpoint").exists()  # the chunks are dropped once REPORT.md is written
 
 
 @pytest.mark.parametrize(

@@ -802,6 +802,7 @@ def _replace_solver(s, method: str):
 # --------------------------------------------------------------------------- main
 def run(args: argparse.Namespace) -> int:
     from .. import plots
+    from ..chunks import clear_chunks
     from ..provenance import provenance
     from ..studies import STUDIES, compare_models, run_study, sweep
     from .sweep import sweep_csv
@@ -823,6 +824,9 @@ def run(args: argparse.Namespace) -> int:
         progress=settings.progress,
         raise_on_failure=False,
         segment_s=settings.segment_s,
+        # every finished chunk is kept until REPORT.md is written: a rerun after an interruption
+        # resumes (atid_jax.chunks), with bitwise-identical numbers
+        checkpoint=out / "checkpoint",
     )
     body: list[str] = []
     results_json: dict = {
@@ -921,6 +925,7 @@ def run(args: argparse.Namespace) -> int:
     summary = _summary(comp_facts, study_facts, asm_facts, STUDIES)
     text = _header(settings, p, timings, failures, _command(args)) + summary + body + _footer(settings)
     write_text_atomic(out / "REPORT.md", "\n".join(text) + "\n")
+    clear_chunks(kw["checkpoint"])
     print(f"wrote {out / 'REPORT.md'} ({total:.0f} s wall, {cpu_s:.0f} s CPU)")
     return 0
 

@@ -12,8 +12,10 @@ import argparse
 import csv
 import io
 import json
+import sys
 from pathlib import Path
 
+from ..chunks import clear_chunks
 from ..errors import ConfigError
 from ..files import write_json_atomic, write_text_atomic
 from ._common import add_config_args, format_table, params_from_args, positive_int
@@ -45,6 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--chunk", type=int, default=None,
                    help="parameter values per compiled call (default 2; every call has the same shape)")
     p.add_argument("--workers", type=int, default=1, help="threads running chunks in parallel (default 1)")
+    p.add_argument("--checkpoint", default=None, metavar="DIR",
+                   help="keep each finished chunk in DIR so that a rerun of the same command resumes "
+                        "(default: OUT/checkpoint with --out; removed once the outputs are written)")
     p.add_argument("--keep-going", action="store_true",
                    help="report failed solves as null instead of stopping with an error")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -117,12 +122,17 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
         raise ConfigError(f"--out {args.out}: exists and is not a folder")
     params = params_from_args(args)
+    checkpoint = args.checkpoint or (str(Path(args.out) / "checkpoint") if args.out else None)
     result = sweep(
         args.model, params, args.param, values,
         chunk=args.chunk, workers=args.workers, progress=not args.no_progress,
-        raise_on_failure=not args.keep_going,
+        raise_on_failure=not args.keep_going, checkpoint=checkpoint,
     )
+    if result.resumed_chunks:
+        print(f"resumed {result.resumed_chunks} finished chunk(s) from {checkpoint}", file=sys.stderr)
     files = write_outputs(result, args.out, _study_for(args.model, args.param)) if args.out else {}
+    if checkpoint is not None:
+        clear_chunks(checkpoint)  # every result is computed (and written): nothing left to resume
     if args.json:
         obj = result.to_json(include_frf=False)
         if files:
