@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 
+from .commands._common import one_line_errors
 from .errors import AtidError
 
 # subcommand modules, in the order they appear in --help; a missing optional one is skipped
@@ -28,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Differentiable simulator of an ATID suspension with a ball-screw inerter actuator.",
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    one_line_errors(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in _SUBCOMMANDS:
@@ -39,10 +41,6 @@ def build_parser() -> argparse.ArgumentParser:
             raise
         mod.register(sub)
     return parser
-
-
-class _Parser(argparse.ArgumentParser):
-    pass
 
 
 def main(argv: list[str] | None = None) -> int:

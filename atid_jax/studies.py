@@ -41,6 +41,7 @@ import numpy as np
 
 from . import frf as frf_mod
 from . import metrics as metrics_mod
+from . import sharding
 from .chunks import ChunkStore
 from .config import check_field, check_value
 from .errors import ConfigError, SolverError
@@ -57,6 +58,7 @@ __all__ = [
     "reference_model",
     "batched_params",
     "sweep_program",
+    "device_chunk",
     "SweepResult",
     "sweep",
     "run_study",
@@ -210,22 +212,45 @@ _REFERENCE_CACHE: dict[Any, Any] = {}  # reference runs shared by sweeps (same c
 
 
 def _compiled(model: str, pb: Params, roads):
-    """The compiled `sweep_program` for these shapes and static settings (compiled once, cached)."""
+    """The compiled `sweep_program` for these shapes, static settings and devices (compiled once,
+    cached), as ``call(pb, roads)``; and "cached" when it was reused.
+
+    On several devices (`atid_jax.sharding`) the value axis of `pb` is split across this
+    process's devices: each device solves its own values for every seed, and each value's
+    numbers are bit for bit those of one device (`device_chunk` keeps >= 2 values per device).
+    """
     dyn, stat = eqx.partition(pb, eqx.is_array)
+    multi = sharding.device_count() > 1
     key = (
         model, stat, jax.tree_util.tree_structure(dyn),
         tuple((a.shape, str(a.dtype)) for a in jax.tree_util.tree_leaves((dyn, roads))),
-        roads.dt_s,
+        roads.dt_s, sharding.mesh_key() if multi else None,
     )
+
+    def build():
+        if not multi:
+            exe = sweep_program.lower(model, pb, roads).compile()
+            return lambda q, r: exe(model, q, r)
+        per_device = sharding.shard_over_batch(
+            lambda q, r: sweep_program(model, q, r), batched_argnums=(0,))
+        exe = eqx.filter_jit(per_device).lower(sharding.shard_batch(pb), roads).compile()
+        return lambda q, r: exe(sharding.shard_batch(q), r)
+
     try:
         hit = _COMPILED.get(key)
     except TypeError:  # unhashable static content: no caching
-        return sweep_program.lower(model, pb, roads).compile(), None
+        return build(), None
     if hit is None:
-        hit = sweep_program.lower(model, pb, roads).compile()
-        _COMPILED[key] = hit
+        hit = _COMPILED[key] = build()
         return hit, None
     return hit, "cached"
+
+
+def device_chunk(chunk: int) -> int:
+    """Values per compiled call on this process's devices: `chunk` on one device, else the next
+    multiple of the device count with >= 2 values per device (`sharding.per_device_minimum`)."""
+    d = sharding.device_count()
+    return chunk if d == 1 else sharding.padded_size(chunk, d, sharding.per_device_minimum(d))
 
 
 def _chunks(values: np.ndarray, chunk: int) -> list[tuple[np.ndarray, int]]:
@@ -253,7 +278,7 @@ def _run_chunked(model, p, param, values, roads, chunk, workers, bar, compile_ti
         vals, n = item
         out = store.load(model, param, vals) if store is not None else None
         if out is None:
-            out = compiled(model, batched_params(p, param, vals), roads)
+            out = compiled(batched_params(p, param, vals), roads)
             out = jax.tree_util.tree_map(np.asarray, out)
             if store is not None:
                 store.save(model, param, vals, out)
@@ -444,6 +469,7 @@ def sweep(
     chunk = DEFAULT_CHUNK if chunk is None else int(chunk)
     if chunk < 1:
         raise ConfigError(f"chunk = {chunk}: expected an integer >= 1")
+    chunk = device_chunk(chunk)
     roads = roads_for_seeds(p, jnp.asarray(seeds, dtype=jnp.uint32))
     store = _store(checkpoint, p, seeds, chunk)
     ref_values = values if _depends(ref, param) else values[:1]
@@ -621,6 +647,7 @@ def compare_models(
     from .linear import exact_rms
 
     seeds = _seeds_of(p, seeds)
+    chunk = device_chunk(int(chunk))
     r_values = parse_values("control.r_kg", r_values)
     roads = roads_for_seeds(p, jnp.asarray(seeds, dtype=jnp.uint32))
     store = _store(checkpoint, p, seeds, chunk)

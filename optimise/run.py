@@ -22,6 +22,7 @@ import numpy as np
 
 import atid_jax  # noqa: F401  (float64)
 from atid_jax import frf
+from atid_jax.commands._common import one_line_errors
 from atid_jax.errors import AtidError, ConfigError
 from atid_jax.files import write_json_atomic
 from atid_jax.params import as_dict
@@ -55,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
+    one_line_errors(p)  # a bad argument is one line and exit 2, like every other refusal
     return p
 
 
@@ -347,14 +349,15 @@ def _summary(result: dict, out: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
     try:
+        args = build_parser().parse_args(argv)
         s = load_settings(args.config, _parse_overrides(args.overrides))
         optimise(s, args.out, resume=args.resume, mode=args.mode, progress=not args.no_progress,
                  figures=not args.no_figures)
         return 0
     except AtidError as exc:
-        if args.debug:
+        if "--debug" in argv:
             raise
         print(f"error: {exc}", file=sys.stderr)
         return 2

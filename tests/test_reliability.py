@@ -174,6 +174,9 @@ def test_shipped_configs_are_inside_every_typical_range(name):
          "--chunk = 0: expected an integer >= 1"),
         (["sweep", "--model", "sf", "--param", "screw.clearance_m"],
          "the following arguments are required: --values"),
+        (["nosuch"], "argument COMMAND: invalid choice: 'nosuch'"),
+        ([], "the following arguments are required: COMMAND"),
+        (["identify"], "the following arguments are required: DATASET, --out"),
     ],
 )
 def test_cli_refusals_are_one_line_exit_2(argv, fragment, capsys):
@@ -194,11 +197,30 @@ def test_cli_warning_is_one_line_and_the_run_goes_on(capsys):
     assert json.loads(out)["provenance"]["config"]["vehicle"]["sprung_mass_kg"] == 20.0
 
 
-def test_cli_help_still_exits_0(capsys):
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [([], "COMMAND"), (["simulate"], "--seeds"), (["sweep"], "--values"), (["report"], "--studies"),
+     (["identify"], "DATASET")],
+)
+def test_cli_help_still_exits_0(argv, fragment, capsys):
     with pytest.raises(SystemExit) as info:
-        main(["simulate", "--help"])
+        main([*argv, "--help"])
     assert info.value.code == 0
-    assert "--seeds" in capsys.readouterr().out
+    assert fragment in capsys.readouterr().out
+
+
+def test_optimiser_refusals_are_one_line_exit_2_and_help_exits_0(capsys):
+    from optimise.run import main as optimise_main
+
+    for argv, fragment in ((["--bogus"], "unrecognized arguments: --bogus"),
+                           (["--mode", "x"], "argument --mode: invalid choice: 'x'")):
+        assert optimise_main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and fragment in err
+        _one_line(err)
+    with pytest.raises(SystemExit) as info:
+        optimise_main(["--help"])
+    assert info.value.code == 0 and "--resume" in capsys.readouterr().out
 
 
 # --------------------------------------------------------------------------- solver health

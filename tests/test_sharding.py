@@ -1,4 +1,4 @@
-"""Seed-axis sharding (atid_jax.sharding) gives bit-for-bit the one-device Monte-Carlo.
+"""Sharding (atid_jax.sharding) gives bit-for-bit the one-device Monte-Carlo and sweep.
 
 The device count of the CPU backend is fixed when JAX starts (XLA_FLAGS
 --xla_force_host_platform_device_count), so the 4-device and the 1-device runs are separate
@@ -38,9 +38,19 @@ again = simulate.run_monte_carlo("sf", p, seeds)  # must reuse the compiled prog
 assert again.compile_s == 0.0 and len(simulate._COMPILED) == 1
 devices = list(simulate._COMPILED)[0][-1]  # the cache key names the devices (None on one)
 assert (devices is None) if want == 1 else (len(devices[0]) == want), devices
+# a sweep: its value axis is split over the devices (3 values: chunk of 8 on 4 devices, padded)
+from atid_jax import studies
+sw = studies.sweep("sf", p, "screw.static_friction_Nm", [0.0, 0.2, 2.0], seeds=[3, 4])
+assert sw.failures == [], sw.failures
+sweep_devices = {k[-1] for k in studies._COMPILED}  # the cache key names the devices (None on one)
+assert sweep_devices == {None} if want == 1 else all(len(d[0]) == want for d in sweep_devices)
+assert studies.device_chunk(2) == (2 if want == 1 else 2 * want)
 np.savez(out, seeds=r.seeds, num_steps=np.asarray(r.run.num_steps),
          body_acc=np.asarray(r.run.channels["body_acc_m_s2"]),
-         **{"m_" + k: v for k, v in r.metrics.items()})
+         **{"m_" + k: v for k, v in r.metrics.items()},
+         **{"sweep_" + k: v for k, v in sw.metrics.items()},
+         **{"sweep_ref_" + k: v for k, v in sw.reference_metrics.items()},
+         sweep_steps=sw.num_steps)
 """
 
 
@@ -75,6 +85,8 @@ def test_four_devices_match_one_device_bitwise(tmp_path):
         assert np.array_equal(one[k], four[k]), f"{k}: 4-device result differs from 1-device"
     assert np.all(np.isfinite(one["m_rms_body_acc_m_s2"]))
     assert len(set(one["m_rms_body_acc_m_s2"].tolist())) == 6  # six different roads
+    assert four["sweep_rms_body_acc_m_s2"].shape == (3, 2)  # values padding trimmed
+    assert len(set(one["sweep_rms_body_acc_m_s2"][:, 0].tolist())) == 3  # three different values
 
 
 def test_padding_helpers():

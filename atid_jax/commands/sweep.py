@@ -24,7 +24,7 @@ from ._common import add_config_args, format_table, params_from_args, positive_i
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "sweep",
-        help="sensitivity sweep of one parameter (ratios with 95 % CIs, characteristics)",
+        help="sensitivity sweep of one parameter (ratios with 95 %% CIs, characteristics)",
         description=(
             "Sweep one numeric parameter over a list of values for the SF or PF actuator, "
             "vmapped over values x road seeds in one compiled program. Ratios are nonlinear / "

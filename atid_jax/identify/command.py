@@ -14,6 +14,7 @@ import json
 import sys
 from pathlib import Path
 
+from ..commands._common import one_line_errors
 from ..errors import ConfigError
 
 __all__ = ["register", "run"]
@@ -45,6 +46,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="write report.json only")
     p.add_argument("--json", action="store_true", help="print the report as JSON instead of the summary")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    one_line_errors(p)
     p.set_defaults(func=run)
     return p
 
