@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from atid_jax import sharding
 from atid_jax.linear import exact_rms, state_space
 from atid_jax.params import Params
 from atid_jax.simulate import roads_for_seeds, solve
@@ -65,6 +66,19 @@ H1_CHANNELS = ("road_velocity_m_s", "body_acc_m_s2", "tire_load_N")
 _PROJECTION_TARGET = 1e-9  # the projection aims just inside the feasible side (margin >= 0 exactly)
 _PROJECTION_SWEEPS = 8
 _TINY = 1e-30  # inside sqrt(mean square): keeps d rms / d x finite where a channel is exactly 0 (r = 0)
+
+
+def _shard_seeds(roads):
+    """The roads with their seed axis split over this process's devices (`atid_jax.sharding`),
+    when the seeds divide evenly with >= 2 per device; else unchanged (one device: always).
+
+    The roads are an argument of the jitted objective, so XLA partitions the per-seed solves and
+    the seed mean becomes one all-reduce. No padding: a padded seed would change the mean."""
+    d = sharding.device_count()
+    n = int(roads.samples_m.shape[0])
+    if d == 1 or n % d or n < d * sharding.per_device_minimum(n):
+        return roads
+    return sharding.shard_batch(roads)
 
 
 def least_damping_ratio(p: Params) -> Array:
@@ -113,6 +127,8 @@ class Problem:
             self.validation_roads = roads_for_seeds(
                 s.validation_params, jnp.asarray(s.validation_seeds, dtype=jnp.uint32)
             )
+            self.roads = _shard_seeds(self.roads)
+            self.validation_roads = _shard_seeds(self.validation_roads)
         else:  # the exact solution does not depend on the road realisation
             self.roads = self.validation_roads = None
         vg = jax.value_and_grad(self.lagrangian, has_aux=True)

@@ -8,6 +8,7 @@ trimming back.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -54,6 +55,31 @@ np.savez(out, seeds=r.seeds, num_steps=np.asarray(r.run.num_steps),
 """
 
 
+OPTIMISER_WORKER = r"""
+import json, sys
+import jax
+import numpy as np
+import atid_jax  # float64
+from optimise.problem import Problem
+from optimise.run import optimise
+from optimise.settings import load_settings
+from tests.test_optimise import LINEAR_CONSTRAINTS, LINEAR_DESIGN, QUICK
+
+want, out = int(sys.argv[1]), sys.argv[2]
+assert jax.device_count() == want
+s = load_settings(QUICK, {
+    "optimise.model": "linear", "optimise.engine": "time", "optimise.out": out + "_run",
+    "optimise.seeds": 8, "optimise.validation_seeds": 8, "design": LINEAR_DESIGN,
+    "constraints.enabled": LINEAR_CONSTRAINTS, "optimiser.iterations": 3,
+    "solver.method": "tsit5", "solver.duration_s": 2.0, "solver.transient_s": 0.5,
+})
+pb = Problem(s)
+assert len(pb.roads.samples_m.sharding.device_set) == want  # 8 seeds: 2 per device on 4
+res = optimise(s, progress=False, figures=False, log=lambda m: None, problem=pb)
+json.dump({"history": res["history"], "optimum": res["optimum"]["design"]}, open(out, "w"))
+"""
+
+
 def _env(devices: int) -> dict[str, str]:
     env = dict(os.environ)
     flags = [f for f in env.get("XLA_FLAGS", "").split() if "force_host_platform_device_count" not in f]
@@ -87,6 +113,28 @@ def test_four_devices_match_one_device_bitwise(tmp_path):
     assert len(set(one["m_rms_body_acc_m_s2"].tolist())) == 6  # six different roads
     assert four["sweep_rms_body_acc_m_s2"].shape == (3, 2)  # values padding trimmed
     assert len(set(one["sweep_rms_body_acc_m_s2"][:, 0].tolist())) == 3  # three different values
+
+
+def test_optimiser_on_four_devices_matches_one_device(tmp_path):
+    """The optimiser's seeds split over 4 devices: the same iterates, to the rounding of the
+    cross-device seed mean (an all-reduce sums in another order than one device)."""
+    procs = {}
+    for n in (1, 4):
+        procs[n] = subprocess.Popen(
+            [sys.executable, "-c", OPTIMISER_WORKER, str(n), str(tmp_path / f"o{n}.json")],
+            env=_env(n), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )
+    for n, proc in procs.items():
+        out, _ = proc.communicate(timeout=900)
+        assert proc.returncode == 0, f"{n}-device optimiser failed:\n{out[-4000:]}"
+    one, four = (json.loads((tmp_path / f"o{n}.json").read_text()) for n in (1, 4))
+    assert len(one["history"]) == len(four["history"]) >= 3
+    for a, b in zip(one["history"], four["history"], strict=True):
+        assert a["refused"] == b["refused"]
+        np.testing.assert_allclose(b["objective"], a["objective"], rtol=1e-10)
+        np.testing.assert_allclose(b["gradient_norm"], a["gradient_norm"], rtol=1e-8)
+    for k, v in one["optimum"].items():
+        np.testing.assert_allclose(four["optimum"][k], v, rtol=1e-8)
 
 
 def test_padding_helpers():
