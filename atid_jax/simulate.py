@@ -31,6 +31,7 @@ from .suspension import Quantities, evaluate, initial_state
 __all__ = [
     "CHANNELS",
     "Run",
+    "EXPLICIT_METHODS",
     "make_solver",
     "save_times",
     "solve",
@@ -49,6 +50,9 @@ _SOLVERS = {
     "kvaerno3": dfx.Kvaerno3,
     "kvaerno5": dfx.Kvaerno5,
 }
+# explicit Runge-Kutta methods: fastest forward (docs/solver.md), but their gradients are
+# meaningless where the steps sit on the stability limit (docs/optimisation.md)
+EXPLICIT_METHODS = frozenset({"tsit5", "dopri5", "dopri8"})
 
 
 def make_solver(s: Solver) -> tuple[dfx.AbstractSolver, dfx.PIDController]:

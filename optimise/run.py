@@ -22,7 +22,7 @@ import numpy as np
 
 import atid_jax  # noqa: F401  (float64)
 from atid_jax import frf
-from atid_jax.commands._common import one_line_errors
+from atid_jax.commands._common import config_warnings_as_lines, one_line_errors
 from atid_jax.errors import AtidError, ConfigError
 from atid_jax.files import write_json_atomic
 from atid_jax.params import as_dict
@@ -352,7 +352,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = build_parser().parse_args(argv)
-        s = load_settings(args.config, _parse_overrides(args.overrides))
+        with config_warnings_as_lines():
+            s = load_settings(args.config, _parse_overrides(args.overrides))
         optimise(s, args.out, resume=args.resume, mode=args.mode, progress=not args.no_progress,
                  figures=not args.no_figures)
         return 0

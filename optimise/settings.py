@@ -21,12 +21,14 @@ import dataclasses
 import hashlib
 import json
 import math
+import warnings
 from pathlib import Path
 from typing import Any
 
 from atid_jax.config import check_field, from_dict, read_toml
-from atid_jax.errors import ConfigError
+from atid_jax.errors import ConfigError, ConfigWarning
 from atid_jax.params import SECTIONS, Params, rule_of
+from atid_jax.simulate import EXPLICIT_METHODS
 
 __all__ = [
     "Variable",
@@ -342,6 +344,15 @@ def load_settings(path: str | Path, overrides: dict | None = None) -> Settings:
     vmerged = copy.deepcopy(merged)
     vmerged["solver"]["duration_s"] = vdur
     vparams = from_dict(vmerged, source=f"{src} (validation)")
+
+    if engine == "time" and params.solver.method in EXPLICIT_METHODS:
+        warnings.warn(ConfigWarning(
+            f"{src}: solver.method = {params.solver.method!r} is explicit: its gradients are exact for "
+            "the discrete solve only while its steps are set by accuracy; where they sit on the "
+            "stability limit of the stiff contact/mesh modes (seconds of road at rtol >= 1e-6) the "
+            "frozen-step tangent grows without bound (measured: 1e14 for a true 0.08, "
+            "benchmarks/gradient_check.py); use an implicit method such as 'kvaerno5'"
+        ), stacklevel=2)
 
     variables = _variables(src, raw, params, model)
 

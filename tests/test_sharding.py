@@ -93,16 +93,20 @@ def _env(devices: int) -> dict[str, str]:
     return env
 
 
-def test_four_devices_match_one_device_bitwise(tmp_path):
-    procs = {}
-    for n in (1, 4):
-        procs[n] = subprocess.Popen(
-            [sys.executable, "-c", WORKER, str(n), str(tmp_path / f"d{n}.npz")],
-            env=_env(n), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )
+def _run_on_1_and_4_devices(script: str, out_1, out_4) -> None:
+    """Run `script` (argv: device count, output path) on 1 and on 4 devices, together."""
+    procs = {
+        n: subprocess.Popen([sys.executable, "-c", script, str(n), str(out)], env=_env(n), cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        for n, out in ((1, out_1), (4, out_4))
+    }
     for n, proc in procs.items():
         out, _ = proc.communicate(timeout=900)
         assert proc.returncode == 0, f"{n}-device worker failed:\n{out[-4000:]}"
+
+
+def test_four_devices_match_one_device_bitwise(tmp_path):
+    _run_on_1_and_4_devices(WORKER, tmp_path / "d1.npz", tmp_path / "d4.npz")
     one, four = np.load(tmp_path / "d1.npz"), np.load(tmp_path / "d4.npz")
     assert sorted(one.files) == sorted(four.files)
     assert one["seeds"].tolist() == four["seeds"].tolist() == list(range(3, 9))
@@ -118,15 +122,7 @@ def test_four_devices_match_one_device_bitwise(tmp_path):
 def test_optimiser_on_four_devices_matches_one_device(tmp_path):
     """The optimiser's seeds split over 4 devices: the same iterates, to the rounding of the
     cross-device seed mean (an all-reduce sums in another order than one device)."""
-    procs = {}
-    for n in (1, 4):
-        procs[n] = subprocess.Popen(
-            [sys.executable, "-c", OPTIMISER_WORKER, str(n), str(tmp_path / f"o{n}.json")],
-            env=_env(n), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )
-    for n, proc in procs.items():
-        out, _ = proc.communicate(timeout=900)
-        assert proc.returncode == 0, f"{n}-device optimiser failed:\n{out[-4000:]}"
+    _run_on_1_and_4_devices(OPTIMISER_WORKER, tmp_path / "o1.json", tmp_path / "o4.json")
     one, four = (json.loads((tmp_path / f"o{n}.json").read_text()) for n in (1, 4))
     assert len(one["history"]) == len(four["history"]) >= 3
     for a, b in zip(one["history"], four["history"], strict=True):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import warnings
 
@@ -78,15 +79,24 @@ def params_from_args(args: argparse.Namespace) -> Params:
                 raise ConfigError(f"{exc} (the flag sets {sec}.{name})") from None
             overrides.append(f"{sec}.{name}={value!r}")
     path = args.config if args.config is not None else default_config_path()
+    with config_warnings_as_lines():
+        return load_config(path, overrides)
+
+
+@contextlib.contextmanager
+def config_warnings_as_lines():
+    """Inside: every `ConfigWarning` is printed as one ``warning: ...`` line on stderr (each
+    time); other warnings pass through unchanged."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ConfigWarning)
-        params = load_config(path, overrides)
-    for w in caught:
-        if issubclass(w.category, ConfigWarning):
-            print(f"warning: {w.message}", file=sys.stderr)
-        else:
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    return params
+        try:
+            yield
+        finally:
+            for w in caught:
+                if issubclass(w.category, ConfigWarning):
+                    print(f"warning: {w.message}", file=sys.stderr)
+                else:
+                    warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
 
 def format_table(rows: list[tuple[str, ...]], header: tuple[str, ...]) -> str:
