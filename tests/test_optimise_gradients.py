@@ -144,6 +144,10 @@ def test_sf_resume_is_bitwise_identical(sf_problem, tmp_path):
 
 
 @pytest.mark.slow
+# tsit5 on purpose: at rtol 1e-9 over 0.3 s its steps are set by accuracy, not by the stability
+# limit, so its gradient is right here (this test checks it against FD); the warning is for
+# the general case
+@pytest.mark.filterwarnings("ignore:.*is explicit.*:atid_jax.errors.ConfigWarning")
 def test_pf_gear_friction_gradient(tmp_path):
     """The planetary flywheel's gear viscous friction (pf only) through the same check.
 
