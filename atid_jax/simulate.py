@@ -76,8 +76,15 @@ class Run(NamedTuple):
     num_steps: Array
 
 
-def solve(model: str, p: Params, road: road_mod.RoadSignal, exact: bool = False) -> Run:
-    """One solve: road of one seed, one parameter set. Pure and jittable."""
+def solve(
+    model: str, p: Params, road: road_mod.RoadSignal, exact: bool = False,
+    adjoint: dfx.AbstractAdjoint | None = None,
+) -> Run:
+    """One solve: road of one seed, one parameter set. Pure and jittable.
+
+    adjoint: how diffrax differentiates the solve; None is diffrax's default
+    (`RecursiveCheckpointAdjoint`, reverse mode); `diffrax.ForwardMode()` for `jax.jvp` /
+    `jax.jacfwd` (cheaper for a few parameters: benchmarks/gradients.py)."""
     s = p.solver
     solver, controller = make_solver(s)
     ts = jnp.asarray(save_times(s))
@@ -99,6 +106,7 @@ def solve(model: str, p: Params, road: road_mod.RoadSignal, exact: bool = False)
         stepsize_controller=controller,
         max_steps=s.max_steps,
         throw=False,
+        **({} if adjoint is None else {"adjoint": adjoint}),
     )
     return Run(sol.ys, sol.result._value, sol.stats["num_steps"])
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 
+import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -66,6 +67,21 @@ H1_CHANNELS = ("road_velocity_m_s", "body_acc_m_s2", "tire_load_N")
 _PROJECTION_TARGET = 1e-9  # the projection aims just inside the feasible side (margin >= 0 exactly)
 _PROJECTION_SWEEPS = 8
 _TINY = 1e-30  # inside sqrt(mean square): keeps d rms / d x finite where a channel is exactly 0 (r = 0)
+
+
+def forward_value_and_grad(f):
+    """`jax.value_and_grad(f, has_aux=True)` computed in forward mode (`jax.jacfwd`, one
+    tangent per component of the first argument): ``((value, aux), gradient)``."""
+
+    def vg(u, *args):
+        def g(u_):
+            val, aux = f(u_, *args)
+            return val, (val, aux)
+
+        grad, (val, aux) = jax.jacfwd(g, has_aux=True)(u)
+        return (val, aux), grad
+
+    return vg
 
 
 def _shard_seeds(roads):
@@ -131,7 +147,12 @@ class Problem:
             self.validation_roads = _shard_seeds(self.validation_roads)
         else:  # the exact solution does not depend on the road realisation
             self.roads = self.validation_roads = None
-        vg = jax.value_and_grad(self.lagrangian, has_aux=True)
+        # forward mode (jacfwd, diffrax.ForwardMode) pushes one tangent per design variable
+        # through the solve; reverse mode (value_and_grad) one checkpointed backward sweep
+        forward = s.optimiser.gradient == "forward"
+        self.adjoint = dfx.ForwardMode() if forward and s.engine == "time" else None
+        vg = forward_value_and_grad(self.lagrangian) if forward else jax.value_and_grad(
+            self.lagrangian, has_aux=True)
         self.value_and_grad = jax.jit(jax.vmap(vg, in_axes=(0, 0, None, 0, None, None)))
         self.forward = jax.jit(jax.vmap(self.assess_channels, in_axes=(0, 0, None, None)))
         self.project = jax.jit(jax.vmap(self._project_one, in_axes=(0, None)))
@@ -150,7 +171,7 @@ class Problem:
             peaks = {k: jnp.asarray(jnp.nan) for k in PEAKS}
             ok = jnp.all(jnp.isfinite(jnp.stack(list(st.values()))))
             return st, peaks, ok, {}
-        run = jax.vmap(lambda r: solve(s.model, p, r))(roads)
+        run = jax.vmap(lambda r: solve(s.model, p, r, adjoint=self.adjoint))(roads)
         ch = run.channels
         mean_rms = lambda k: jnp.mean(_rms(ch[k]))
         st = {

@@ -138,6 +138,9 @@ class ConstraintsSpec:
     penalty_max: float
 
 
+GRADIENT_MODES = ("forward", "reverse")  # how the objective is differentiated (docs/optimisation.md)
+
+
 @dataclasses.dataclass(frozen=True)
 class OptimiserSpec:
     method: str  # optax optimiser name
@@ -149,6 +152,7 @@ class OptimiserSpec:
     iterations: int
     checkpoint_every: int
     max_refusals: int
+    gradient: str = "forward"  # "forward" (jacfwd, diffrax ForwardMode) or "reverse" (value_and_grad)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -441,10 +445,13 @@ def _preload(src, t) -> Preload:
 def _optimiser(src, t) -> OptimiserSpec:
     w = "optimiser"
     _keys(src, t, w, {"method", "learning_rate", "final_learning_rate", "iterations", "checkpoint_every",
-                      "max_refusals", "beta1", "beta2", "eps"})
+                      "max_refusals", "beta1", "beta2", "eps", "gradient"})
     method = t.get("method", "adam")
     if method not in ("adam", "adabelief", "sgd"):
         raise _fail(src, w + ".method", method, "'adam', 'adabelief' or 'sgd'")
+    gradient = t.get("gradient", "forward")  # measured 3.3x faster per iteration (docs/optimisation.md)
+    if gradient not in GRADIENT_MODES:
+        raise _fail(src, w + ".gradient", gradient, " or ".join(repr(g) for g in GRADIENT_MODES))
     lr = _num(src, w + ".learning_rate", t.get("learning_rate", 0.05), 0.0, 1.0, low_open=True)
     return OptimiserSpec(
         method,
@@ -456,6 +463,7 @@ def _optimiser(src, t) -> OptimiserSpec:
         _num(src, w + ".iterations", t.get("iterations", 30), 1, integer=True),
         _num(src, w + ".checkpoint_every", t.get("checkpoint_every", 2), 1, integer=True),
         _num(src, w + ".max_refusals", t.get("max_refusals", 5), 0, integer=True),
+        gradient,
     )
 
 

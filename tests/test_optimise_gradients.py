@@ -18,6 +18,7 @@ a 1e-2 tolerance, which could hide a wrong sign in a small component.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import jax
@@ -27,7 +28,7 @@ import pytest
 
 import atid_jax  # noqa: F401  (float64)
 from optimise.loop import Interrupted
-from optimise.problem import Problem
+from optimise.problem import Problem, forward_value_and_grad
 from optimise.run import optimise
 from optimise.settings import load_settings
 
@@ -86,7 +87,10 @@ def _check_fd(problem: Problem, h: float = 1e-3, batched: bool = True) -> None:
                          jnp.asarray(w), *args)
         g, ok = np.asarray(g)[0], bool(np.asarray(aux["ok"])[0])
     else:
-        vg = jax.jit(jax.value_and_grad(problem.lagrangian, has_aux=True))
+        # the problem's own gradient mode (forward mode needs diffrax.ForwardMode in the solve)
+        mode = forward_value_and_grad if problem.adjoint is not None else functools.partial(
+            jax.value_and_grad, has_aux=True)
+        vg = jax.jit(mode(problem.lagrangian))
         (L, aux), g = vg(jnp.asarray(u), jnp.asarray(lam), jnp.asarray(rho, dtype=jnp.float64),
                          jnp.asarray(w[0]), *args)
         g, ok = np.asarray(g), bool(aux["ok"])
@@ -128,6 +132,23 @@ def sf_problem(tmp_path_factory):
 
 def test_sf_gradient_matches_central_differences(sf_problem):
     _check_fd(sf_problem)
+
+
+def test_sf_reverse_mode_gradient_equals_forward_mode_and_fd(sf_problem, tmp_path):
+    """[optimiser] gradient = "reverse" (value_and_grad, diffrax's checkpointed adjoint) gives the
+    gradient of the default forward mode (jacfwd through diffrax.ForwardMode)."""
+    rev = Problem(tiny(tmp_path, **{"optimiser.gradient": "reverse"}))
+    assert rev.adjoint is None and sf_problem.adjoint is not None
+    _check_fd(rev)
+    u = rev.space.u0()[None]
+    lam = np.ones((1, len(rev.constraints)))
+    args = (jnp.asarray(u), jnp.asarray(lam), jnp.asarray(1e-3, dtype=jnp.float64), jnp.asarray(rev.weights()))
+    grads = []
+    for pb in (sf_problem, rev):
+        (val, _), g = pb.compiled_value_and_grad(*args)(*args, pb.roads, pb.base)
+        grads.append((float(np.asarray(val)[0]), np.asarray(g)[0]))
+    assert grads[0][0] == pytest.approx(grads[1][0], rel=1e-12)  # the same primal solve
+    np.testing.assert_allclose(grads[1][1], grads[0][1], rtol=1e-8, atol=1e-12 * np.max(np.abs(grads[0][1])))
 
 
 def test_sf_resume_is_bitwise_identical(sf_problem, tmp_path):
