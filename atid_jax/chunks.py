@@ -4,10 +4,10 @@ A sweep is cut into chunks of parameter values (`atid_jax.studies`). With a `Chu
 finished chunk's results are written (atomically, `atid_jax.files`) to
 ``<folder>/<model>_<key>.npz``, where ``key`` is a SHA-256 of everything the chunk's numbers
 depend on: the model, the swept parameter and the chunk's values, the road seeds, the whole
-config, and the versions of Python, the platform and the numerical packages. A rerun of the same sweep loads the
-finished chunks and computes only the others, so an interrupted run (Ctrl-C, SIGTERM, or
-kill -9 between chunks) resumes to the bitwise-identical result; a changed config or value
-list has other keys, so stale files are never used.
+config, and the versions of Python, the platform and the numerical packages. A rerun of the
+same sweep loads the finished chunks and computes only the others, so an interrupted run
+(Ctrl-C, SIGTERM, or kill -9 between chunks) resumes to the bitwise-identical result; a changed
+config or value list has other keys, so stale files are never used.
 """
 
 from __future__ import annotations
