@@ -12,7 +12,7 @@ each target, the measured value, and whether it is met.
     scaling          scaling.py          time vs seeds and vs duration (table, fits, plot)
 
     python benchmarks/run.py                  # everything (hours of CPU on 2 cores) -> results.json
-    python benchmarks/run.py --quick          # every component small (~2.5 min on 2 cores) -> quick/
+    python benchmarks/run.py --quick          # every component small (~4 min on 2 cores) -> quick/
     python benchmarks/run.py --summary-only   # re-read the component JSONs, rebuild results.json
     python benchmarks/run.py --only montecarlo,scaling
 
