@@ -50,9 +50,9 @@ _SOLVERS = {
     "kvaerno3": dfx.Kvaerno3,
     "kvaerno5": dfx.Kvaerno5,
 }
-# explicit Runge-Kutta methods: fastest forward (docs/solver.md), but their gradients are
-# meaningless where the steps sit on the stability limit (docs/optimisation.md)
-EXPLICIT_METHODS = frozenset({"tsit5", "dopri5", "dopri8"})
+# explicit methods: fastest forward (docs/solver.md), but their gradients are meaningless
+# where the steps sit on the stability limit (docs/optimisation.md)
+EXPLICIT_METHODS = frozenset(k for k, v in _SOLVERS.items() if not issubclass(v, dfx.AbstractImplicitSolver))
 
 
 def make_solver(s: Solver) -> tuple[dfx.AbstractSolver, dfx.PIDController]:
