@@ -36,6 +36,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _util import HERE, fmt_table, write_json  # noqa: E402
 
+from atid_jax.config import load_config  # noqa: E402
+
 # name -> (script, arguments of the full run, of the quick run, output file name)
 COMPONENTS: dict[str, tuple[str, list[str], list[str], str]] = {
     # quick: only the config's solver (the accuracy target), not the whole solver comparison
@@ -55,7 +57,6 @@ ACCURACY_TARGET = 5e-3  # relative error of every RMS metric vs the tight refere
 GRADIENT_COST_TARGET = 4.0  # value-and-gradient / forward
 FD_SPEEDUP_TARGET = 500.0  # SciPy central-FD gradient / JAX gradient
 GRADIENT_FD_TOLERANCE = 0.02  # |g_AD - g_FD| / max |g_FD|: a right gradient, not an exact one
-CONFIG_TOLERANCES = (1e-6, 1e-8)  # rtol, atol of configs/paper.toml: the accuracy row checks these
 
 
 def run_component(name: str, quick: bool, folder: Path) -> dict[str, Any]:
@@ -87,14 +88,15 @@ def summarise(folder: Path) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
     sv = _load(folder, "solvers")
     if sv is not None:
+        s = load_config().solver  # the accuracy target is for the default config's solver
         for model in ("sf", "pf"):
-            cand = [r for r in sv["rows"] if r.get("model") == model and r.get("method") == "tsit5"
+            cand = [r for r in sv["rows"] if r.get("model") == model and r.get("method") == s.method
                     and r.get("variant") == "default"
-                    and (r.get("rtol"), r.get("atol")) == CONFIG_TOLERANCES and "err_rms_max" in r]
+                    and (r.get("rtol"), r.get("atol")) == (s.rtol, s.atol) and "err_rms_max" in r]
             for r in cand:
                 e = r["err_rms_max"]
                 rows.append(_row(f"{model}: every RMS metric within {ACCURACY_TARGET:.1%} of the reference",
-                                 f"max rel. error {e:.1e} (tsit5 rtol {r['rtol']:g})",
+                                 f"max rel. error {e:.1e} ({s.method} rtol {r['rtol']:g})",
                                  e <= ACCURACY_TARGET, "solvers.json"))
     mc = _load(folder, "montecarlo")
     if mc is not None:
