@@ -43,10 +43,10 @@ def check(method: str, args) -> dict:
     p = g.params_for(ns, args.duration)
     roads = simulate.roads_for_seeds(p, jnp.arange(args.seeds, dtype=jnp.uint32))
     J, _, u0 = g.make_objective(p, roads, (1.0, 300.0))
+    J_fwd, _, _ = g.make_objective(p, roads, (1.0, 300.0), adjoint=dfx.ForwardMode())
     Jc = jax.jit(J)
     rev = np.asarray(jax.jit(jax.grad(J))(u0))
-    with g.adjoint(dfx.ForwardMode()):
-        fwd = np.asarray(jax.jit(jax.jacfwd(lambda u: J(u)))(u0))
+    fwd = np.asarray(jax.jit(jax.jacfwd(J_fwd))(u0))
     fd = {}
     for h in FD_STEPS:
         col = []

@@ -109,15 +109,16 @@ def _rms(x):
     return jnp.sqrt(jnp.mean(x * x, axis=-1))
 
 
-def make_objective(p, roads, refs):
-    """J(u) and the log-design u0 of `p`."""
+def make_objective(p, roads, refs, adjoint=None):
+    """J(u) and the log-design u0 of `p`; `adjoint` goes to `simulate.solve` (None: diffrax's
+    default, which the `adjoint` context manager below can still replace)."""
     where = lambda q: tuple(_get(n)(q) for n in VARIABLES)
     u0 = jnp.log(jnp.asarray([float(_get(n)(p)) for n in VARIABLES]))
 
     def per_seed(u):
         x = jnp.exp(u)
         q = eqx.tree_at(where, p, tuple(x[i] for i in range(len(VARIABLES))))
-        run = jax.vmap(lambda r: simulate.solve(MODEL, q, r))(roads)
+        run = jax.vmap(lambda r: simulate.solve(MODEL, q, r, adjoint=adjoint))(roads)
         return _rms(run.channels["body_acc_m_s2"]), _rms(run.channels["tire_load_N"]), run.result
 
     def J(u):
