@@ -229,16 +229,23 @@ def test_resume_refuses_another_config(lin, tmp_path):
         optimise(s2, tmp_path, resume=True, progress=False, figures=False, log=lambda m: None)
 
 
-class _NaNProblem(Problem):
-    """Returns a NaN statistic for r above a threshold: the loop must refuse, not use it."""
+class _FaultyProblem(Problem):
+    """The statistic `key` is corrupted by `fault(value, bad)` for r above a threshold."""
 
     threshold = 700.0
+    key: str
+    fault = None
 
     def statistics(self, p, roads):
         st, peaks, ok, ch = super().statistics(p, roads)
-        bad = p.control.r_kg > self.threshold
-        st = dict(st, rms_body_acc_m_s2=jnp.where(bad, jnp.nan, st["rms_body_acc_m_s2"]))
-        return st, peaks, ok, ch
+        return dict(st, **{self.key: self.fault(st[self.key], p.control.r_kg > self.threshold)}), peaks, ok, ch
+
+
+class _NaNProblem(_FaultyProblem):
+    """Returns a NaN statistic for r above a threshold: the loop must refuse, not use it."""
+
+    key = "rms_body_acc_m_s2"
+    fault = staticmethod(lambda x, bad: jnp.where(bad, jnp.nan, x))
 
 
 def test_nan_steps_are_refused(tmp_path):
@@ -255,16 +262,11 @@ def test_nan_steps_are_refused(tmp_path):
     assert math.isfinite(res["optimum"]["objective"])
 
 
-class _RaisingProblem(Problem):
+class _RaisingProblem(_FaultyProblem):
     """The solve raises (as lineax does on a non-finite input) for r above a threshold."""
 
-    threshold = 700.0
-
-    def statistics(self, p, roads):
-        st, peaks, ok, ch = super().statistics(p, roads)
-        st = dict(st, rms_tire_load_N=eqx.error_if(st["rms_tire_load_N"], p.control.r_kg > self.threshold,
-                                                   "non-finite input (test)"))
-        return st, peaks, ok, ch
+    key = "rms_tire_load_N"
+    fault = staticmethod(lambda x, bad: eqx.error_if(x, bad, "non-finite input (test)"))
 
 
 def test_raising_solves_are_refused(tmp_path):
