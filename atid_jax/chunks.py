@@ -67,7 +67,6 @@ class ChunkStore:
             raise ConfigError(f"checkpoint folder {self.folder}: exists and is not a folder")
         self._context = json.dumps({"context": context, "versions": versions()}, sort_keys=True)
         self.loaded = 0  # chunks read back from earlier runs
-        self.saved = 0  # chunks computed and written by this run
 
     def _path(self, model: str, param: str, values: np.ndarray) -> Path:
         text = json.dumps({"model": model, "param": param, "values": [repr(float(v)) for v in values]})
@@ -98,7 +97,6 @@ class ChunkStore:
         buf = io.BytesIO()
         np.savez(buf, **_flatten(out))
         path = write_bytes_atomic(self._path(model, param, values), buf.getvalue())
-        self.saved += 1
         return path
 
 
