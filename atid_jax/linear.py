@@ -327,7 +327,7 @@ def exact_rms(
     s_a, s_v = jnp.sqrt(var["body_acc_m_s2"]), jnp.sqrt(var["actuator_speed_m_s"])
     c_av = S[i["body_acc_m_s2"], i["actuator_speed_m_s"]]
     s_f = jnp.abs(r) * s_a
-    G = 2.0 * math.pi / p.screw.lead_m
+    G = p.screw.transmission_rad_m
     return {
         "rms_body_acc_m_s2": s_a,
         "rms_tire_load_N": jnp.sqrt(var["tire_load_N"]),

@@ -19,6 +19,7 @@ import equinox as eqx
 
 __all__ = [
     "Rule",
+    "transmission_rad_m",
     "Vehicle",
     "TID",
     "Control",
@@ -79,6 +80,12 @@ class Rule:
         return noun + (" " + " and ".join(parts) if parts else "")
 
 
+def transmission_rad_m(lead_m):
+    """G = 2 pi / P (rad/m): the screw's rotation per metre of nut travel, for a lead P in m.
+    The one definition of the transmission (`Screw.transmission_rad_m` reads it)."""
+    return 2.0 * math.pi / lead_m
+
+
 def _num(low=None, high=None, *, low_open=False, high_open=False, static=False, typical=None, unit=""):
     rule = Rule("float", low, high, low_open, high_open, typical=typical, unit=unit)
     return eqx.field(static=static, metadata={"rule": rule})
@@ -134,7 +141,7 @@ class Screw(eqx.Module):
     @property
     def transmission_rad_m(self):
         """G = 2 pi / P: screw rotation per metre of nut travel."""
-        return 2.0 * math.pi / self.lead_m
+        return transmission_rad_m(self.lead_m)
 
 
 class Motor(eqx.Module):

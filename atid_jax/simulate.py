@@ -28,6 +28,7 @@ from jax import Array
 
 from . import engine, sharding
 from . import road as road_mod
+from .compiled import CompileCache
 from .engine import CHANNELS, EXPLICIT_METHODS, Integration, save_times
 from .errors import SolverError
 from .metrics import integration_metrics
@@ -46,6 +47,9 @@ __all__ = [
     "check",
     "check_run",
     "run_monte_carlo",
+    "RESULT_CAUSES",
+    "RESULT_CODES",
+    "result_code",
 ]
 
 
@@ -55,11 +59,44 @@ def make_solver(s: Solver) -> tuple[dfx.AbstractSolver, dfx.PIDController]:
     return engine.make_solver(s), dfx.PIDController(rtol=s.rtol, atol=s.atol)
 
 
+# diffrax.RESULTS by name (its public attributes) and the words the messages use; a solve's
+# result code is the index of its name here (0 = successful), read by `result_code`
+RESULT_CAUSES: dict[str, str] = {
+    "successful": "",
+    "max_steps_reached": "max_steps reached",
+    "singular": "singular linear system in the implicit solver",
+    "breakdown": "breakdown of an iterative linear solve",
+    "stagnation": "stagnation of an iterative linear solve",
+    "conlim": "ill-conditioned linear system in the implicit solver",
+    "nonfinite_input": "non-finite input to the implicit solver's linear solve (non-finite state)",
+    "nonlinear_max_steps_reached": "the implicit solver's Newton iteration did not converge",
+    "nonlinear_divergence": "the implicit solver's Newton iteration diverged",
+    "nonfinite": "non-finite values during the solve (non-finite state)",
+    "dt_min_reached": "minimum step size reached (step-size collapse)",
+    "event_occurred": "a terminating event occurred",
+    "max_steps_rejected": "maximum number of rejected steps reached",
+    "internal_error": "internal diffrax error",
+}
+RESULT_CODES = {name: i for i, name in enumerate(RESULT_CAUSES)}
+
+
+def result_code(result) -> Array:
+    """The code of a diffrax RESULTS value (any batch shape): the index of its name in
+    `RESULT_CAUSES`, found by comparing with each named result (diffrax's public API), so that
+    nothing depends on diffrax's private integers; -1 for a result this table does not name."""
+    code = jnp.full(jnp.shape(result == dfx.RESULTS.successful), -1, dtype=jnp.int32)
+    for name, i in RESULT_CODES.items():
+        item = getattr(dfx.RESULTS, name, None)
+        if item is not None:
+            code = jnp.where(result == item, i, code)
+    return code
+
+
 class Run(NamedTuple):
     """Saved channels (each (..., n_times)) and solver diagnostics for one batch of solves."""
 
     channels: dict[str, Array]
-    result: Array  # diffrax RESULTS code per solve (0 = success)
+    result: Array  # per solve: the index of its diffrax RESULTS name in RESULT_CAUSES (0 = success)
     num_steps: Array
 
 
@@ -95,7 +132,7 @@ def solve(
         throw=False,
         **({} if adjoint is None else {"adjoint": adjoint}),
     )
-    return Run(sol.ys, sol.result._value, sol.stats["num_steps"])
+    return Run(sol.ys, result_code(sol.result), sol.stats["num_steps"])
 
 
 def roads_for_seeds(p: Params, seeds: Array) -> road_mod.RoadSignal:
@@ -191,20 +228,7 @@ def check_run(run: Run, model: str, p: Params, what: str = "") -> None:
     1 us is reported as a step-size collapse (the state diverging, or a problem too stiff for
     the method); a non-finite output of a solve that reports success is a non-finite state.
     """
-    causes = {  # diffrax 0.7 RESULTS codes
-        2: "singular linear system in the implicit solver",
-        3: "breakdown of an iterative linear solve",
-        4: "stagnation of an iterative linear solve",
-        5: "ill-conditioned linear system in the implicit solver",
-        6: "non-finite input to the implicit solver's linear solve (non-finite state)",
-        7: "the implicit solver's Newton iteration did not converge",
-        8: "the implicit solver's Newton iteration diverged",
-        9: "non-finite values during the solve (non-finite state)",
-        10: "minimum step size reached (step-size collapse)",
-        11: "a terminating event occurred",
-        12: "maximum number of rejected steps reached",
-        13: "internal diffrax error",
-    }
+    causes = dict(enumerate(RESULT_CAUSES.values()))
     collapse_step_s = 1e-6
     s = p.solver
     result = np.asarray(run.result)
@@ -236,12 +260,12 @@ def check_run(run: Run, model: str, p: Params, what: str = "") -> None:
     t_lo = float(ts[k - 1]) if k > 0 else 0.0
     t_hi = float(ts[k]) if k < n else float(s.duration_s)
     where = f"between t = {t_lo:.6g} s and t = {t_hi:.6g} s (of {s.duration_s:g} s)"
-    if code == 0:
+    if code == RESULT_CODES["successful"]:
         ch = bad_channel.get(idx, "?")
         value = float(np.asarray(run.channels[ch])[idx].reshape(-1, n)[:, k][0]) if ch != "?" else math.nan
         reason = (f"non-finite state: output {ch} = {value} at t = {t_hi:.6g} s "
                   f"(last finite output at t = {t_lo:.6g} s)")
-    elif code == 1:
+    elif code == RESULT_CODES["max_steps_reached"]:
         mean_step = t_hi / max(n_steps, 1)
         reason = f"max_steps reached (solver.max_steps = {s.max_steps}) {where}"
         if mean_step < collapse_step_s:
@@ -269,34 +293,32 @@ class MonteCarloResult(NamedTuple):
     run_s: float
 
 
-_COMPILED: dict = {}
+_COMPILED = CompileCache()
 
 
 def _compiled_monte_carlo(model: str, p: Params, seeds: Array, exact: bool):
     """AOT-compiled `monte_carlo`, cached on everything that shapes the program (model,
     static config, leaf shapes and dtypes, the devices the seeds are split over), so
-    parameter values never trigger a recompile.
+    parameter values never trigger a recompile. Returns (program, compile seconds; 0 reused).
 
     On one device this is `monte_carlo` itself. On several (`atid_jax.sharding`), `seeds` are
-    this process's block, already split over its devices; XLA partitions the vmap so that each
+    this process's block, already split over its devices; XLA partitions the batch so that each
     device solves its own seeds."""
     leaves, treedef = jax.tree_util.tree_flatten(p)
     multi = sharding.device_count() > 1
     devices = sharding.mesh_key() if multi else None
     key = (model, treedef, tuple(jnp.shape(x) for x in leaves),
            tuple(jnp.result_type(x) for x in leaves), seeds.shape, exact, devices)
-    if key not in _COMPILED:
-        t0 = time.perf_counter()
+
+    def build():
         if multi:
             per_device = sharding.shard_over_batch(
                 lambda q, sd: monte_carlo(model, q, sd, exact), batched_argnums=(1,)
             )
-            compiled = jax.jit(per_device).lower(p, seeds).compile()
-        else:
-            compiled = monte_carlo.lower(model, p, seeds, exact).compile()
-        _COMPILED[key] = (compiled, time.perf_counter() - t0)
-        return compiled, _COMPILED[key][1]
-    return _COMPILED[key][0], 0.0
+            return jax.jit(per_device).lower(p, seeds).compile()
+        return monte_carlo.lower(model, p, seeds, exact).compile()
+
+    return _COMPILED.get(key, build)
 
 
 def run_monte_carlo(model: str, p: Params, seeds=None, exact: bool = False,

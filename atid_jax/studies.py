@@ -43,6 +43,7 @@ from . import engine, sharding
 from . import frf as frf_mod
 from . import metrics as metrics_mod
 from .chunks import ChunkStore
+from .compiled import CompileCache
 from .config import check_consistency, check_field, check_model, check_value
 from .errors import ConfigError, SolverError
 from .params import SECTIONS, Params, as_dict, rule_of
@@ -210,7 +211,7 @@ def sweep_program(model: str, pb: Params, roads) -> dict[str, Any]:
 
 
 DEFAULT_CHUNK = 2  # values per compiled call: every call (and every model's program) has this shape
-_COMPILED: dict[Any, Any] = {}
+_COMPILED = CompileCache()
 _REFERENCE_CACHE: dict[Any, Any] = {}  # reference runs shared by sweeps (same config and seeds)
 
 
@@ -239,14 +240,8 @@ def _compiled(model: str, pb: Params, roads):
         exe = eqx.filter_jit(per_device).lower(sharding.shard_batch(pb), roads).compile()
         return lambda q, r: exe(sharding.shard_batch(q), r)
 
-    try:
-        hit = _COMPILED.get(key)
-    except TypeError:  # unhashable static content: no caching
-        return build(), None
-    if hit is None:
-        hit = _COMPILED[key] = build()
-        return hit, None
-    return hit, "cached"
+    program, seconds = _COMPILED.get(key, build)
+    return program, (None if seconds else "cached")
 
 
 def device_chunk(chunk: int) -> int:

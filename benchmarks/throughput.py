@@ -4,15 +4,29 @@ atid-jax: `atid_jax.simulate.run_monte_carlo` with the default config (the reduc
 tsit5, rtol 1e-6, every usable core), --seeds x --duration (default 64 x 20 s), compile timed
 apart, then the median of --repeats steady-state calls.
 
-SciPy: benchmarks/scipy_lean.py, the resolved equations of MODEL.md (the "full model", node mass
-and 18 kHz meshes included) in scalar Python floats with `scipy.integrate.solve_ivp` (RK45), the
-same rtol / atol, roads, initial state and output times; the script an engineer would write. It
-runs --scipy-seeds seeds x --scipy-duration s, one at a time (solve_ivp does not batch), and its
-throughput is simulated seed-seconds per wall second (median over its seeds). Its metrics are
-compared with atid-jax's on the same seeds and duration (the reduced model's error bound).
+SciPy: benchmarks/scipy_lean.py in scalar Python floats with `scipy.integrate.solve_ivp`, the
+script an engineer would write, in up to four variants (--scipy-variants):
 
-    python benchmarks/throughput.py           # ~10 min on 2 cores -> benchmarks/results_throughput.json
-    python benchmarks/throughput.py --quick   # 8 seeds x 4 s, SciPy 1 seed x 1 s
+    resolved-RK45    the equations of MODEL.md (node mass, 18 kHz meshes), explicit RK45
+    resolved-LSODA   the same, LSODA (Adams / BDF with stiffness detection, FD Jacobian)
+    reduced-RK45     the reduced equations atid-jax solves (quasi-static node, relaxed stick,
+                     capped mesh), RK45
+    reduced-LSODA    the same, LSODA
+
+each at the rtol / atol of its config's [solver] (the atid-jax run's: 1e-6 / 1e-8 by default,
+--set applies to both), on the same roads, initial state and output times. Each variant runs
+--scipy-seeds seeds x --scipy-duration s, one seed at a time (solve_ivp does not batch), and its
+throughput is simulated seed-seconds per wall (CPU) second, the median over its seeds: the
+per-seed-second rate extrapolated to the atid-jax batch (a SciPy seed's cost is linear in its
+duration and seeds are independent). Its metrics are compared with atid-jax's on the same seeds
+and duration: against the resolved variants that is the reduced model's error bound, against
+the reduced ones the two integrators' error (the same equations).
+
+Targets (the issue): atid-jax >= 300x each resolved variant, >= 100x each reduced one, in wall
+time (CPU-time ratios reported beside them).
+
+    python benchmarks/throughput.py           # ~11 min on 2 cores -> benchmarks/results_throughput.json
+    python benchmarks/throughput.py --quick   # 8 seeds x 4 s, SciPy 1 seed x 2 s -> benchmarks/quick/
 """
 
 from __future__ import annotations
@@ -35,7 +49,18 @@ from atid_jax import sharding  # noqa: E402
 from atid_jax.config import load_config  # noqa: E402
 from atid_jax.simulate import run_monte_carlo  # noqa: E402
 
-TARGET = 300.0
+TARGET = 300.0  # vs the resolved equations (RK45 and LSODA); "target" of the JSON, read by run.py
+TARGETS = {"resolved": TARGET, "reduced": 100.0}  # by the SciPy variant's equations
+# variant name -> (stiff_modes, solve_ivp method); the first is the one of the "ratio" rows run.py reads
+VARIANTS = {
+    "resolved-RK45": ("resolved", "RK45"),
+    "resolved-LSODA": ("resolved", "LSODA"),
+    "reduced-RK45": ("reduced", "RK45"),
+    "reduced-LSODA": ("reduced", "LSODA"),
+}
+CONVENTION = ("SciPy: --scipy-seeds seeds x --scipy-duration s, one at a time; seed-s per wall (CPU) s is the "
+              "median over its seeds of duration / time, i.e. extrapolated per seed-second to the atid-jax "
+              "batch; ratios are atid-jax's seed-s per second over the SciPy variant's")
 
 
 def bench_jax(model: str, seeds: int, duration: float, repeats: int, extra) -> dict:
@@ -51,6 +76,7 @@ def bench_jax(model: str, seeds: int, duration: float, repeats: int, extra) -> d
     wall, cpu = statistics.median(walls), statistics.median(cpus)
     steps = np.asarray(r.run.num_steps)
     return {"engine": "atid-jax", "model": model, "mode": p.model.stiff_modes, "method": p.solver.method,
+            "rtol": p.solver.rtol, "atol": p.solver.atol,
             "seeds": seeds, "duration_s": duration, "compile_s": first.compile_s, "wall_s": wall,
             "wall_times_s": walls, "cpu_s": cpu, "workers": sharding.cpu_workers(),
             "seed_s_per_wall_s": seeds * duration / wall, "seed_s_per_cpu_s": seeds * duration / cpu,
@@ -58,29 +84,48 @@ def bench_jax(model: str, seeds: int, duration: float, repeats: int, extra) -> d
             "load_avg_1min": os.getloadavg()[0]}
 
 
-def bench_scipy(model: str, seeds: int, duration: float, extra) -> dict:
-    p = scipy_lean.resolved_config(
-        None, [f"solver.duration_s={duration}", f"solver.transient_s={min(2.0, duration / 4)}", *extra])
+def scipy_engine(mode: str, method: str) -> str:
+    """The row name of a SciPy variant ("scipy RK45 (lean, resolved)" as before the variants)."""
+    return f"scipy {method} (lean, {mode})"
+
+
+def bench_scipy(model: str, seeds: int, duration: float, extra, mode: str = "resolved", method: str = "RK45") -> dict:
+    """One SciPy variant: `mode` "resolved" | "reduced" (the config loader of scipy_lean),
+    `method` a solve_ivp method, at the rtol / atol of the config's [solver]."""
+    config = {"resolved": scipy_lean.resolved_config, "reduced": scipy_lean.reduced_config}[mode]
+    p = config(None, [f"solver.duration_s={duration}", f"solver.transient_s={min(2.0, duration / 4)}", *extra])
     P = scipy_lean.read_params(p)
     s = p.solver
     per = []
     for sd in range(seeds):
         road = scipy_lean.jax_road_samples(p, sd)
         r = scipy_lean.simulate(model, P, road, p.road.sample_interval_s, s.duration_s, s.transient_s,
-                                s.save_rate_hz, s.rtol, s.atol, "RK45")
+                                s.save_rate_hz, s.rtol, s.atol, method)
         assert r["success"], r["message"]
         per.append(r)
-        print(f"    scipy RK45 {model} seed {sd}: {r['wall_s']:.1f} s wall, {r['nfev']} RHS calls", flush=True)
+        print(f"    scipy {method} {P['stiff_modes']} {model} seed {sd}: {r['wall_s']:.2f} s wall, "
+              f"{r['nfev']} RHS calls", flush=True)
     walls = np.array([r["wall_s"] for r in per])
     cpus = np.array([r["cpu_s"] for r in per])
     nfev = np.array([r["nfev"] for r in per], dtype=float)
-    return {"engine": "scipy RK45 (lean, resolved)", "model": model, "mode": "resolved", "method": "RK45",
-            "seeds": seeds, "duration_s": duration, "wall_s": float(np.median(walls)),
+    njev = np.array([r["njev"] for r in per], dtype=float)
+    # RK45 (FSAL): 2 start-up calls, then 6 per trial step; LSODA's step count is not reported
+    steps = float(np.median((nfev - 2) / 6)) / duration if method == "RK45" else None
+    return {"engine": scipy_engine(P["stiff_modes"], method), "model": model, "mode": P["stiff_modes"],
+            "method": method, "rtol": s.rtol, "atol": s.atol, "seeds": seeds, "duration_s": duration,
+            "extrapolated": True, "wall_s": float(np.median(walls)), "cpu_s": float(np.median(cpus)),
             "seed_s_per_wall_s": float(np.median(duration / walls)),
             "seed_s_per_cpu_s": float(np.median(duration / cpus)),
-            "steps_per_sim_s": float(np.median((nfev - 2) / 6)) / duration,
+            "steps_per_sim_s": steps, "rhs_per_sim_s": float(np.median(nfev)) / duration,
+            "jac_per_sim_s": float(np.median(njev)) / duration,
             "metrics": {k: np.array([r[k] for r in per]) for k in scipy_lean.METRICS},
             "load_avg_1min": os.getloadavg()[0]}
+
+
+def metric_errors(jax_metrics: dict, scipy_metrics: dict) -> dict:
+    """Largest |atid-jax / SciPy - 1| over the seeds, per metric (metrics SciPy puts at 0 skipped)."""
+    return {k: float(np.max(np.abs(np.asarray(jax_metrics[k]) / v - 1)))
+            for k, v in scipy_metrics.items() if np.all(v != 0)}
 
 
 def main(argv=None) -> int:
@@ -91,6 +136,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--scipy-seeds", type=int, default=2)
     ap.add_argument("--scipy-duration", type=float, default=4.0)
+    ap.add_argument("--scipy-variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.NAME=VALUE")
     ap.add_argument("--out", type=Path, default=None)
@@ -98,30 +144,53 @@ def main(argv=None) -> int:
     if args.quick:
         args.seeds, args.duration, args.scipy_seeds, args.scipy_duration, args.repeats = 8, 4.0, 1, 2.0, 2
     out = args.out or (HERE / "quick" if args.quick else HERE) / "results_throughput.json"
-    rows, agreement = [], []
+    rows, agreement, agreement_all, ratios = [], [], [], []
     for model in args.models:
         jx = bench_jax(model, args.seeds, args.duration, args.repeats, args.set)
-        sp = bench_scipy(model, args.scipy_seeds, args.scipy_duration, args.set)
+        rows.append(jx)
         # the same seeds and duration as SciPy, for the agreement of the answers
         same = bench_jax(model, args.scipy_seeds, args.scipy_duration, 1, args.set)
-        err = {k: float(np.max(np.abs(np.asarray(same["metrics"][k]) / sp["metrics"][k] - 1)))
-               for k in sp["metrics"] if np.all(sp["metrics"][k] != 0)}
-        agreement.append({"model": model, "max_metric_error": max(err.values()), "errors": err})
-        ratio_wall = jx["seed_s_per_wall_s"] / sp["seed_s_per_wall_s"]
-        ratio_cpu = jx["seed_s_per_cpu_s"] / sp["seed_s_per_cpu_s"]
-        rows += [jx, sp]
-        rows.append({"engine": "ratio", "model": model, "seed_s_per_wall_s": ratio_wall,
-                     "seed_s_per_cpu_s": ratio_cpu})
+        ratio_rows = []
+        for name in args.scipy_variants:
+            mode, method = VARIANTS[name]
+            sp = bench_scipy(model, args.scipy_seeds, args.scipy_duration, args.set, mode, method)
+            rows.append(sp)
+            err = metric_errors(same["metrics"], sp["metrics"])
+            a = {"model": model, "scipy": name, "scipy_mode": sp["mode"], "scipy_method": method,
+                 "seeds": args.scipy_seeds, "duration_s": args.scipy_duration,
+                 "max_metric_error": max(err.values()), "errors": err}
+            agreement_all.append(a)
+            if name == "resolved-RK45":  # the record run.py and older readers know
+                agreement.append({k: a[k] for k in ("model", "max_metric_error", "errors")})
+            target = TARGETS[sp["mode"]]
+            ratio = {"model": model, "scipy": name, "scipy_mode": sp["mode"], "scipy_method": method,
+                     "target": target,
+                     "seed_s_per_wall_s": jx["seed_s_per_wall_s"] / sp["seed_s_per_wall_s"],
+                     "seed_s_per_cpu_s": jx["seed_s_per_cpu_s"] / sp["seed_s_per_cpu_s"]}
+            ratio["met"] = ratio["seed_s_per_wall_s"] >= target
+            ratios.append(ratio)
+            # engine "ratio" is atid-jax vs the resolved RK45 script (run.py's throughput target row)
+            ratio_rows.append({"engine": "ratio" if name == "resolved-RK45" else f"ratio vs {name}",
+                               "model": model, "seed_s_per_wall_s": ratio["seed_s_per_wall_s"],
+                               "seed_s_per_cpu_s": ratio["seed_s_per_cpu_s"], "target": target,
+                               "max_metric_error": a["max_metric_error"]})
+        rows += ratio_rows
     cols = [("model", "model", ""), ("engine", "engine", ""), ("seeds", "seeds", "d"), ("duration_s", "s", "g"),
             ("wall_s", "wall s", ".2f"), ("seed_s_per_wall_s", "seed-s / wall-s", ".4g"),
             ("seed_s_per_cpu_s", "seed-s / CPU-s", ".4g"), ("steps_per_sim_s", "steps / sim s", ".0f"),
-            ("compile_s", "compile s", ".1f")]
+            ("rhs_per_sim_s", "RHS / sim s", ".0f"), ("compile_s", "compile s", ".1f"),
+            ("target", "target x", "g"), ("max_metric_error", "metric diff", ".2e")]
     print(fmt_table(rows, cols))
-    for a in agreement:
-        print(f"{a['model']}: atid-jax (reduced) vs SciPy (resolved) on the same {args.scipy_seeds} seeds x "
-              f"{args.scipy_duration:g} s: largest metric difference {a['max_metric_error']:.3%}")
+    print(f"({CONVENTION}; ratio rows: seed-s / wall-s and / CPU-s columns hold the ratios; metric diff: largest "
+          f"|atid-jax / SciPy - 1| over the metrics on the same {args.scipy_seeds} seed(s) x "
+          f"{args.scipy_duration:g} s)")
+    for r in ratios:
+        print(f"{r['model']}: atid-jax vs SciPy {r['scipy']}: {r['seed_s_per_wall_s']:.0f}x wall, "
+              f"{r['seed_s_per_cpu_s']:.0f}x CPU (target {r['target']:g}x: {'met' if r['met'] else 'NOT met'})")
     slim = [{k: v for k, v in r.items() if k != "metrics"} for r in rows]
-    write_json(out, {"rows": slim, "agreement": agreement, "target": TARGET})
+    write_json(out, {"rows": slim, "agreement": agreement, "agreement_all": agreement_all, "ratios": ratios,
+                     "target": TARGET, "targets": TARGETS, "scipy_convention": CONVENTION,
+                     "quick": args.quick})
     print(f"-> {out}")
     return 0
 

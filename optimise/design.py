@@ -87,7 +87,7 @@ def _getter(name: str):
 
 def flywheel(p: Params, fw: Flywheel) -> dict[str, Array]:
     """Flywheel sizing for the inertance and lead of `p` (JAX)."""
-    G = 2.0 * math.pi / p.screw.lead_m
+    G = p.screw.transmission_rad_m
     j_total = p.tid.inertance_kg / G**2
     j_fly = j_total - p.screw.inertia_kgm2 - p.motor.rotor_inertia_kgm2
     mass = j_fly / (fw.shape_factor * fw.radius_m**2)

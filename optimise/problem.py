@@ -27,8 +27,6 @@ the penalised value).
 
 from __future__ import annotations
 
-import math
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -157,7 +155,7 @@ class Problem:
     def statistics(self, p: Params, roads) -> tuple[dict, dict, Array, dict]:
         """(RMS statistics, sample peaks, ok flag, channels) of the model `p` on `roads`."""
         s = self.s
-        G = 2.0 * math.pi / p.screw.lead_m
+        G = p.screw.transmission_rad_m
         if s.engine == "exact":
             m = exact_rms(p)
             st = {k: m[k] for k in STATS if k in m}

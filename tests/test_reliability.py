@@ -451,3 +451,17 @@ def test_same_config_and_seeds_give_bitwise_identical_results(capsys):
     assert prov["config"] == json.loads(json.dumps(expected))
     assert here[0]["seeds"] == [0, 1]
     assert prov["config"]["solver"]["first_seed"] == 0 and prov["config"]["solver"]["seeds"] == 2
+
+
+def test_result_codes_are_read_by_name_from_diffrax():
+    """`simulate.result_code` maps every named diffrax RESULTS value to its index in
+    `RESULT_CAUSES`, through diffrax's public names only; `check_run` words them from there."""
+    import diffrax as dfx
+
+    from atid_jax.simulate import RESULT_CAUSES, RESULT_CODES, result_code
+
+    for name, i in RESULT_CODES.items():
+        item = getattr(dfx.RESULTS, name)  # every name is one of diffrax's
+        assert int(result_code(item)) == i, name
+    assert RESULT_CODES["successful"] == 0
+    assert len(set(RESULT_CAUSES.values())) == len(RESULT_CAUSES)  # each cause in its own words

@@ -20,8 +20,6 @@ so that the friction power Q_p p' + Q_s s' = -T_fp w_rel <= 0.
 
 from __future__ import annotations
 
-import math
-
 import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
@@ -44,7 +42,7 @@ class PlanetaryGeometry(eqx.Module):
     @classmethod
     def from_params(cls, p: Params) -> PlanetaryGeometry:
         g, s, m = p.gear, p.screw, p.motor
-        G = 2.0 * math.pi / s.lead_m
+        G = s.transmission_rad_m
         j_rigid = p.tid.inertance_kg / G**2 - s.inertia_kgm2 - m.rotor_inertia_kgm2
         masses = (
             g.carrier_rotation_mass_kg

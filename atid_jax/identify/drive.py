@@ -31,14 +31,13 @@ Axial equivalents (load side): inertance b (kg), Coulomb G T_c (N), viscous G^2 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import jax.numpy as jnp
 
 from .. import elements as el
 from ..config import default_config_path, load_config
 from ..errors import DatasetError
-from ..params import SECTIONS, field_names
+from ..params import SECTIONS, field_names, transmission_rad_m
 
 __all__ = [
     "BenchSpec",
@@ -132,7 +131,7 @@ def bench_spec(actuator: str, known: dict[str, float]) -> BenchSpec:
             units=tuple(DRIVE_PARAMETERS[n][0] for n in names),
             initial=tuple(init[n] for n in names),
             known=tuple(n in known for n in names),
-            transmission_rad_m=2 * math.pi / lead if lead else 1.0,
+            transmission_rad_m=transmission_rad_m(lead) if lead else 1.0,
             lead_m=lead,
             fixed=(),
         )
@@ -144,7 +143,7 @@ def bench_spec(actuator: str, known: dict[str, float]) -> BenchSpec:
         vals[key] = v
         given.add(key)
     lead = vals[("screw", "lead_m")]
-    G = 2 * math.pi / lead
+    G = transmission_rad_m(lead)
     mapping = {
         "inertance_kg": ("tid", "inertance_kg"),
         "static_friction_Nm": ("screw", "static_friction_Nm"),
