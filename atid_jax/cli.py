@@ -18,6 +18,7 @@ from .errors import AtidError
 _SUBCOMMANDS = (
     "atid_jax.commands.simulate",
     "atid_jax.commands.sweep",
+    "atid_jax.commands.sensitivity",
     "atid_jax.commands.report",
     "atid_jax.identify.command",
 )

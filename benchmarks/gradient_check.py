@@ -1,16 +1,29 @@
 """Are the fast solver's gradients right? JAX gradients vs central finite differences.
 
-The design objective of `gradients.py` (sf, 6 log-design variables: lead, T_c, T_v, clearance,
-c, r; mean over common random roads of RMS body acceleration + RMS tyre load, normalised) is
-differentiated along three paths at the config's tolerance (rtol 1e-6; the engine path also at the
-optimiser configs' 1e-7):
+A design objective (mean over common random roads of RMS body acceleration + RMS tyre load,
+normalised) is differentiated with respect to the log of every design variable of the optimiser
+(`optimise.settings`, configs/optimise.toml):
+
+    sf: lead P, Coulomb T_c, viscous T_v, clearance eps, compensation r, the TID's k, c, b
+    pf: the same less b (pf's inertance is the carrier's, set by the gear), plus the planet
+        gear's viscous friction
+
+at three designs (`CASES`): the paper's (sf and pf, r = 300 kg) and one whose motor saturates
+(sf, r = 2500 kg: the upper bound of the optimiser's box; the commanded torque passes the
+motor's peak torque and the smoothed saturation is active). Each gradient is computed along the
+paths the optimiser can take, at the optimiser configs' tolerance (rtol 1e-7) and, at the paper
+design, also at the default config's 1e-6:
 
     reduced,  tsit5, engine forward mode   `jax.jacfwd` through `atid_jax.engine` (the optimiser's default)
     reduced,  tsit5, diffrax reverse mode  `jax.grad` through `simulate.solve` ([optimiser] gradient = "reverse")
-    resolved, tsit5, diffrax forward mode  the stiff equations of MODEL.md: the path that failed before
+    resolved, tsit5, diffrax forward mode  the stiff equations of MODEL.md: the path that failed before (sf paper only)
 
 and compared with central finite differences of the same model's objective at a tight tolerance
-(rtol 1e-10, h = 1e-3 and 3e-3 in u = log x: their difference bounds the FD error).
+(rtol 1e-10, h = 1e-3 and 3e-3 in u = log x: their difference bounds the FD error). The error
+is max_i |g_i - g_FD,i| / max_i |g_FD,i| (1 % is the issue's target).
+
+The optimiser's declared relations (flywheel resizing, preload) map the design to these
+parameter leaves by plain algebra outside the solve; what is checked here is the solve.
 
 Why it matters: JAX differentiates the discrete solve with its step sizes frozen. Where an
 explicit solver's steps sit on the stability limit of a stiff mode (the resolved node on the
@@ -18,9 +31,9 @@ screw-nut contact, -3.4e4 1/s), the step-size control keeps the solution bounded
 step tangent has no such feedback and grows without bound. The reduced model has no such mode
 left that sets the step, so tsit5's gradient converges with the tolerance like its solution;
 the tangent itself is not error-controlled, so it is a few times less accurate than the metrics
-at a given rtol (measured: 3 % at rtol 1e-6, 0.5 % at 1e-7, 0.13 % at 1e-8).
+at a given rtol.
 
-    python benchmarks/gradient_check.py              # 4 seeds x 3 s (~10 min on 2 cores)
+    python benchmarks/gradient_check.py              # 4 seeds x 3 s (~25 min on 2 cores)
     python benchmarks/gradient_check.py --quick      # 2 seeds x 1 s
 
 Writes benchmarks/results_gradient_check.json (--quick: benchmarks/quick/).
@@ -30,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tomllib
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -45,11 +59,24 @@ import atid_jax  # noqa: E402, F401
 from atid_jax import engine, simulate  # noqa: E402
 from atid_jax.config import load_config  # noqa: E402
 
+SHARED = ("screw.lead_m", "screw.static_friction_Nm", "screw.viscous_friction_Nms", "screw.clearance_m",
+          "control.r_kg", "tid.tuned_spring_N_m", "tid.tuned_damping_Ns_m")
+MODEL_VARIABLES = {"sf": (*SHARED, "tid.inertance_kg"), "pf": (*SHARED, "gear.viscous_friction_Nms")}
+# the 6 variables of the gradient-cost benchmark (gradients.py)
 VARIABLES = ("screw.lead_m", "screw.static_friction_Nm", "screw.viscous_friction_Nms", "screw.clearance_m",
              "tid.tuned_damping_Ns_m", "control.r_kg")
+# name -> (model, --set overrides of the design)
+CASES = {"sf paper": ("sf", []), "sf saturating motor (r = 2500 kg)": ("sf", ["control.r_kg=2500.0"]),
+         "pf paper": ("pf", [])}
 REFS = (1.0, 300.0)  # m/s^2, N: the objective's normalisation
 FD_STEPS = (1e-3, 3e-3)
 FD_RTOL = 1e-10
+DEFAULT_RTOL = 1e-6  # configs/paper.toml
+
+
+def optimiser_rtol() -> float:
+    """The solver tolerance of configs/optimise.toml (the gradients the optimiser uses)."""
+    return float(tomllib.loads((HERE.parent / "configs" / "optimise.toml").read_text())["solver"]["rtol"])
 
 
 def _get(name):
@@ -60,63 +87,75 @@ def _get(name):
 EXTRA: list[str] = []  # --set overrides
 
 
-def params(mode: str, rtol: float, duration: float):
+def params(mode: str, rtol: float, duration: float, design: list[str] = ()):
     return load_config(overrides=[f'model.stiff_modes="{mode}"', 'solver.method="tsit5"', f"solver.rtol={rtol}",
                                   f"solver.atol={rtol * 1e-2}", f"solver.duration_s={duration}",
                                   "solver.transient_s=0.5", "solver.save_rate_hz=200.0",
-                                  "solver.max_steps=20000000", *EXTRA])
+                                  "solver.max_steps=20000000", *design, *EXTRA])
 
 
-def objective(p, roads, path: str):
-    """J(u), u = log of `VARIABLES`, along `path` ("engine" | "diffrax-forward" | "diffrax-reverse")."""
-    where = lambda q: tuple(_get(n)(q) for n in VARIABLES)
+def objective(p, roads, path: str, model: str = "sf", variables: tuple[str, ...] = VARIABLES):
+    """J(u), u = log of `variables`, along `path` ("engine" | "diffrax-forward" | "diffrax-reverse")."""
+    where = lambda q: tuple(_get(n)(q) for n in variables)
 
     def J(u):
         x = jnp.exp(u)
-        q = eqx.tree_at(where, p, tuple(x[i] for i in range(len(VARIABLES))))
+        q = eqx.tree_at(where, p, tuple(x[i] for i in range(len(variables))))
         if path == "engine":
-            run = engine.integrate("sf", q, roads)
+            run = engine.integrate(model, q, roads)
             acc, tire = jnp.sqrt(run.mean_square["body_acc_m_s2"]), jnp.sqrt(run.mean_square["tire_load_N"])
         else:
             adj = dfx.ForwardMode() if path == "diffrax-forward" else None
-            run = jax.vmap(lambda r: simulate.solve("sf", q, r, adjoint=adj))(roads)
+            run = jax.vmap(lambda r: simulate.solve(model, q, r, adjoint=adj))(roads)
             rms = lambda x: jnp.sqrt(jnp.mean(x * x, axis=-1))
             acc, tire = rms(run.channels["body_acc_m_s2"]), rms(run.channels["tire_load_N"])
         return jnp.mean(acc / REFS[0] + tire / REFS[1])
 
-    u0 = jnp.log(jnp.asarray([float(_get(n)(p)) for n in VARIABLES]))
+    u0 = jnp.log(jnp.asarray([float(_get(n)(p)) for n in variables]))
     return J, u0
 
 
-def fd_gradient(mode: str, seeds: int, duration: float) -> dict:
-    p = params(mode, FD_RTOL, duration)
+def _setup(case: str, mode: str, path: str, rtol: float, seeds: int, duration: float):
+    model, design = CASES[case]
+    p = params(mode, rtol, duration, design)
     roads = simulate.roads_for_seeds(p, jnp.arange(seeds, dtype=jnp.uint32))
-    J, u0 = objective(p, roads, "engine")
+    return objective(p, roads, path, model, MODEL_VARIABLES[model])
+
+
+def fd_gradient(case: str, mode: str, seeds: int, duration: float) -> dict:
+    J, u0 = _setup(case, mode, "engine", FD_RTOL, seeds, duration)
     Jv = jax.jit(jax.vmap(J))
     out = {}
     for h in FD_STEPS:
         e = h * np.eye(u0.size)
         vals = np.asarray(Jv(jnp.concatenate([u0 + e, u0 - e])))
+        if not np.all(np.isfinite(vals)):
+            raise RuntimeError(f"{case}, {mode}: non-finite objective in the FD reference")
         out[h] = (vals[: u0.size] - vals[u0.size:]) / (2 * h)
     a, b = out[FD_STEPS[0]], out[FD_STEPS[1]]
     return {"fd": a, "fd_spread": float(np.max(np.abs(a - b)) / np.max(np.abs(a)))}
 
 
-def ad_gradient(mode: str, path: str, seeds: int, duration: float, rtol: float) -> np.ndarray:
-    p = params(mode, rtol, duration)
-    roads = simulate.roads_for_seeds(p, jnp.arange(seeds, dtype=jnp.uint32))
-    J, u0 = objective(p, roads, path)
+def ad_gradient(case: str, mode: str, path: str, seeds: int, duration: float, rtol: float) -> np.ndarray:
+    J, u0 = _setup(case, mode, path, rtol, seeds, duration)
     diff = jax.grad(J) if path == "diffrax-reverse" else jax.jacfwd(J)
     return np.asarray(jax.jit(diff)(u0))
+
+
+def plan(case: str, opt_rtol: float, modes: list[str]) -> list[tuple[str, str, float]]:
+    """(stiff modes, path, rtol) of every gradient computed for `case`."""
+    rows = [("reduced", "engine", opt_rtol), ("reduced", "diffrax-reverse", opt_rtol)]
+    if case == "sf paper":
+        rows += [("reduced", "engine", DEFAULT_RTOL), ("resolved", "diffrax-forward", DEFAULT_RTOL)]
+    return [r for r in rows if r[0] in modes]
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--duration", type=float, default=3.0)
-    ap.add_argument("--rtols", type=float, nargs="+", default=[1e-6, 1e-7],
-                    help="tolerances of the gradients (the config's 1e-6; the optimiser configs' 1e-7)")
     ap.add_argument("--quick", action="store_true", help="2 seeds x 1 s")
+    ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, of: {', '.join(CASES)}")
     ap.add_argument("--modes", nargs="+", default=["reduced", "resolved"])
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.NAME=VALUE")
     ap.add_argument("--out", type=Path, default=None)
@@ -124,23 +163,32 @@ def main(argv=None) -> int:
     EXTRA[:] = args.set
     if args.quick:
         args.seeds, args.duration = 2, 1.0
+    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    unknown = [c for c in cases if c not in CASES]
+    if unknown:
+        ap.error(f"--cases: unknown case(s) {unknown}; expected {', '.join(CASES)}")
     out = args.out or (HERE / "quick" if args.quick else HERE) / "results_gradient_check.json"
-    fd = {m: fd_gradient(m, args.seeds, args.duration) for m in args.modes}
+    opt_rtol = optimiser_rtol()
     rows = []
-    paths = [("reduced", "engine", r) for r in args.rtols] + [("reduced", "diffrax-reverse", args.rtols[0]),
-                                                              ("resolved", "diffrax-forward", args.rtols[0])]
-    for mode, path, rtol in (x for x in paths if x[0] in args.modes):
-        g = ad_gradient(mode, path, args.seeds, args.duration, rtol)
-        ref = fd[mode]["fd"]
-        err = float(np.max(np.abs(g - ref)) / np.max(np.abs(ref)))
-        rows.append({"model": mode, "path": path, "rtol": rtol, "error": err, "fd_spread": fd[mode]["fd_spread"],
-                     "gradient": g, "fd": ref, "largest": float(np.max(np.abs(g)))})
-    print(f"sf, {args.seeds} seeds x {args.duration:g} s, tsit5: max |g - g_FD| / max |g_FD| (g_FD: central "
-          f"differences at rtol {FD_RTOL:g}, h = {FD_STEPS[0]:g}; FD spread: vs h = {FD_STEPS[1]:g})")
-    print(fmt_table(rows, [("model", "model", ""), ("path", "gradient", ""), ("rtol", "rtol", "g"),
-                           ("error", "error", ".1e"), ("largest", "max |g|", ".3g"),
+    for case in cases:
+        todo = plan(case, opt_rtol, args.modes)
+        fd = {m: fd_gradient(case, m, args.seeds, args.duration) for m in sorted({t[0] for t in todo})}
+        for mode, path, rtol in todo:
+            g = ad_gradient(case, mode, path, args.seeds, args.duration, rtol)
+            ref = fd[mode]["fd"]
+            err = float(np.max(np.abs(g - ref)) / np.max(np.abs(ref)))
+            rows.append({"case": case, "variables": MODEL_VARIABLES[CASES[case][0]], "model": mode, "path": path,
+                         "rtol": rtol, "error": err, "fd_spread": fd[mode]["fd_spread"], "gradient": g, "fd": ref,
+                         "largest": float(np.max(np.abs(g)))})
+            print(f"  {case}, {mode}, {path}, rtol {rtol:g}: error {err:.1e}", flush=True)
+    print(f"{args.seeds} seeds x {args.duration:g} s, tsit5, d J / d log x over every design variable: "
+          f"max |g - g_FD| / max |g_FD| (g_FD: central differences at rtol {FD_RTOL:g}, h = {FD_STEPS[0]:g}; "
+          f"FD spread: vs h = {FD_STEPS[1]:g})")
+    print(fmt_table(rows, [("case", "design", ""), ("model", "stiff modes", ""), ("path", "gradient", ""),
+                           ("rtol", "rtol", "g"), ("error", "error", ".1e"), ("largest", "max |g|", ".3g"),
                            ("fd_spread", "FD spread", ".1e")]))
-    write_json(out, {"settings": vars(args) | {"out": str(out)}, "variables": VARIABLES, "rows": rows})
+    write_json(out, {"settings": vars(args) | {"out": str(out)}, "cases": {c: CASES[c] for c in cases},
+                     "rows": rows})
     print(f"-> {out}")
     return 0
 

@@ -11,6 +11,7 @@ each target, the measured value, and whether it is met.
     solver accuracy  solvers.py          metric error of the candidate solvers vs dopri8 at rtol 1e-10
     gradient check   gradient_check.py   the fast solver's gradients vs central FD (reduced and resolved)
     gradients        gradients.py        value-and-gradient vs value cost; vs SciPy central FD; memory
+    optimiser time   optimiser_time.py   the optimiser configs before (kvaerno5, resolved) and after, side by side
 
     python benchmarks/run.py                  # everything (~1 h on 2 cores) -> results.json
     python benchmarks/run.py --quick          # every component small (~8 min on 2 cores) -> quick/
@@ -36,6 +37,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _util import HERE, fmt_table, write_json  # noqa: E402
+from gradient_check import optimiser_rtol as _optimiser_rtol  # noqa: E402
 
 from atid_jax.config import load_config  # noqa: E402
 
@@ -47,17 +49,19 @@ COMPONENTS: dict[str, tuple[str, list[str], list[str], str]] = {
     "solvers": ("solvers.py", [], ["--quick"], "solvers.json"),
     "gradient_check": ("gradient_check.py", [], ["--quick"], "results_gradient_check.json"),
     "gradients": ("gradients.py", [], ["--quick"], "results_gradients.json"),
+    "optimiser_time": ("optimiser_time.py", [], ["--quick"], "results_optimiser_time.json"),
 }
 
 # the targets of the performance issues
 REDUCTION_TARGET = 5e-3  # every RMS and peak metric of the reduced model vs the resolved one
-THROUGHPUT_TARGET = 300.0  # atid-jax / SciPy seed-seconds per wall second
-COMPILE_TARGET_S = 60.0
+COMPILE_TARGET_S = 30.0
 ACCURACY_TARGET = 5e-3  # relative error of every metric vs the tight reference
 FLAT_TARGET = 0.2  # cost per seed-step within 20 % over 2.5-80 s and 1-256 seeds
 GRADIENT_COST_TARGET = 4.0  # value-and-gradient / value
 FD_SPEEDUP_TARGET = 500.0  # SciPy central-FD gradient / JAX gradient
-GRADIENT_FD_TOLERANCE = 0.02  # |g_AD - g_FD| / max |g_FD|: a right gradient, not an exact one
+GRADIENT_FD_TOLERANCE = 0.01  # |g_AD - g_FD| / max |g_FD|: 1 % of the largest component
+OPTIMISER_TIME_TARGET = 1 / 3  # optimiser run time after / before the reduced model and the fast solver
+EXTREMES_SIZE = (8, 20.0)  # seeds, s: every study extreme must complete at this size
 
 
 def run_component(name: str, quick: bool, folder: Path) -> dict[str, Any]:
@@ -82,13 +86,6 @@ def _row(target: str, measured: str, met: bool | None, source: str) -> dict[str,
             "met": {True: "yes", False: "NO", None: "-"}[met], "source": source}
 
 
-def _optimiser_rtol() -> float:
-    """The solver tolerance of configs/optimise.toml (the gradients the optimiser uses)."""
-    import tomllib
-
-    return float(tomllib.loads((HERE.parent / "configs" / "optimise.toml").read_text())["solver"]["rtol"])
-
-
 def summarise(folder: Path) -> list[dict[str, Any]]:
     """The target table from the component JSONs found in `folder` (missing ones are skipped)."""
     rows: list[dict[str, Any]] = []
@@ -102,17 +99,25 @@ def summarise(folder: Path) -> list[dict[str, Any]]:
                              f"worst {max(within):.2%} where the two agree with the exact reference; "
                              f"{len(r['against_exact'])} case(s) judged against it ({rd['seeds']} seeds x "
                              f"{rd['duration_s']:g} s)", r["bound_met"], "results_reduction.json"))
+            size = (rd["seeds"], rd["duration_s"])
+            failed = [x["case"] for x in r["rows"] if not x["ok"]]
+            rows.append(_row(f"{model}: every study extreme completes at {EXTREMES_SIZE[0]} seeds x "
+                             f"{EXTREMES_SIZE[1]:g} s (both models)",
+                             f"{len(r['rows']) - len(failed)} of {len(r['rows'])} cases at {size[0]} x {size[1]:g} s"
+                             + (f"; failed: {', '.join(failed)}" if failed else ""),
+                             r["all_ok"] and tuple(size) == EXTREMES_SIZE, "results_reduction.json"))
     tp = _load(folder, "throughput")
     if tp is not None:
+        for r in tp["ratios"]:
+            rows.append(_row(f"{r['model']}: 64 x 20 s >= {r['target']:g}x lean NumPy + solve_ivp "
+                             f"{r['scipy_method']}, {r['scipy_mode']} equations",
+                             f"{r['seed_s_per_wall_s']:.0f}x wall, {r['seed_s_per_cpu_s']:.0f}x CPU time",
+                             r["seed_s_per_wall_s"] >= r["target"], "results_throughput.json"))
         for r in tp["rows"]:
-            if r["engine"] == "ratio":
-                rows.append(_row(f"{r['model']}: throughput >= {THROUGHPUT_TARGET:g}x a lean SciPy RK45 script",
-                                 f"{r['seed_s_per_wall_s']:.0f}x wall, {r['seed_s_per_cpu_s']:.0f}x CPU time",
-                                 r["seed_s_per_wall_s"] >= THROUGHPUT_TARGET, "results_throughput.json"))
-            elif r["engine"] == "atid-jax":
-                rows.append(_row(f"{r['model']}: compile < {COMPILE_TARGET_S:g} s",
-                                 f"{r['compile_s']:.0f} s ({r['seeds']} seeds x {r['duration_s']:g} s)",
-                                 r["compile_s"] < COMPILE_TARGET_S, "results_throughput.json"))
+            if r["engine"] == "atid-jax":
+                rows.append(_row(f"{r['model']}: compile <= {COMPILE_TARGET_S:g} s",
+                                 f"{r['compile_s']:.1f} s ({r['seeds']} seeds x {r['duration_s']:g} s)",
+                                 r["compile_s"] <= COMPILE_TARGET_S, "results_throughput.json"))
     sc = _load(folder, "step_cost")
     if sc is not None:
         sm = sc["summary"]
@@ -129,6 +134,13 @@ def summarise(folder: Path) -> list[dict[str, Any]]:
                          ", ".join(f"{m['duration_s']:g} s: {m['metrics_only_bytes'] / 1e6:.2f} MB"
                                    for m in sc["memory"]),
                          sm["memory_flat"], "results_step_cost.json"))
+        fl = sc.get("floor")
+        if fl is not None:
+            rows.append(_row("distance to the arithmetic floor (vector field alone, x stages per step)",
+                             f"engine {fl['engine_us_per_seed_step']:.2f} us per seed-step at {fl['rows']} seeds: "
+                             f"{fl['engine_over_floor']:.1f}x the vector field on the same batch, "
+                             f"{fl['engine_over_arithmetic_floor']:.1f}x on {fl['arithmetic_rows']} rows",
+                             None, "results_step_cost.json"))
     sv = _load(folder, "solvers")
     if sv is not None:
         s = load_config().solver  # the accuracy target is for the default config's solver
@@ -144,9 +156,17 @@ def summarise(folder: Path) -> list[dict[str, Any]]:
         opt_rtol = _optimiser_rtol()
         for r in gc["rows"]:
             met = r["error"] <= GRADIENT_FD_TOLERANCE if (r["model"] == "reduced" and r["rtol"] == opt_rtol) else None
-            rows.append(_row(f"gradient = central FD ({r['model']}, tsit5, {r['path']}, rtol {r['rtol']:g})",
+            rows.append(_row(f"gradient within {GRADIENT_FD_TOLERANCE:.0%} of central FD: {r['case']}, "
+                             f"{len(r['variables'])} variables ({r['model']}, tsit5, {r['path']}, rtol {r['rtol']:g})",
                              f"{r['error']:.1e} of the largest component (FD spread {r['fd_spread']:.1e})",
                              met, "results_gradient_check.json"))
+    ot = _load(folder, "optimiser_time")
+    if ot is not None:
+        for r in ot["rows"]:
+            rows.append(_row(f"optimiser run time <= {OPTIMISER_TIME_TARGET:.2f} x before: {r['config']}",
+                             f"{r['after_s']:.0f} s vs {r['before_s']:.0f} s before ({r['ratio']:.2f}x; "
+                             f"{r['iterations']} iterations)", r["ratio"] <= OPTIMISER_TIME_TARGET,
+                             "results_optimiser_time.json"))
     gr = _load(folder, "gradients")
     if gr is not None:
         r = gr["row"]

@@ -11,7 +11,11 @@ kernels of both programs, then times the engine:
 * cost per seed-step (wall / sum of every row's steps) for 2.5 to 80 s at 8 seeds, and for 1 to
   256 seeds at 5 s (sf, metrics only, the paper config);
 * the memory of the compiled program (``memory_analysis()``: working memory plus results; the
-  road, an argument, apart) against the duration, metrics only and with one time series kept.
+  road, an argument, apart) against the duration, metrics only and with one time series kept;
+* the floor: the vector field alone, evaluated `STAGES` times per step inside one compiled loop
+  (no step control, no outputs, no loop carry), on the engine's batch of 64 rows and on 16384
+  rows (the arithmetic, kernel launches amortised), against the engine's measured cost per
+  seed-step at 64 seeds.
 
     python benchmarks/step_cost.py            # ~3 min on 2 cores
     python benchmarks/step_cost.py --quick    # ~1 min
@@ -37,9 +41,14 @@ from _util import HERE, fmt_table, write_json  # noqa: E402
 import atid_jax  # noqa: E402, F401
 from atid_jax import engine  # noqa: E402
 from atid_jax.config import load_config  # noqa: E402
+from atid_jax.road import RoadSignal  # noqa: E402
 from atid_jax.simulate import roads_for_seeds, solve  # noqa: E402
+from atid_jax.suspension import evaluate, initial_state  # noqa: E402
 
 MODEL = "sf"
+STAGES = 6  # vector-field evaluations per tsit5 step (7 stages, first same as last)
+FLOOR_ROWS = 64
+ARITHMETIC_ROWS = 16384
 
 
 def _params(duration: float, extra=()):
@@ -80,6 +89,43 @@ def time_engine(seeds: int, duration: float, repeats: int) -> dict:
             "us_per_loop_step": 1e6 * wall / float(steps.max())}
 
 
+def _vector_field_ns(rows: int, evals: int, repeats: int) -> float:
+    """ns per row evaluation of the vector field alone: `evals` chained evaluations on `rows` rows."""
+    p = _params(5.0)
+    roads = roads_for_seeds(p, jnp.arange(rows, dtype=jnp.uint32))
+    start = jnp.full(rows, 100, dtype=jnp.int32)
+    window = engine._window(roads.samples_m, start)
+    y0 = jax.vmap(lambda q0: initial_state(MODEL, p, q0))(roads.samples_m[:, 0])
+    vf = jax.vmap(lambda t, y, w, k: evaluate(MODEL, t, y, p, RoadSignal(w, roads.dt_s, k))[0])
+
+    def run(y, w):
+        def body(i, y):  # a tiny chained update: the evaluations cannot be hoisted or fused away
+            t = jnp.full(rows, 0.1) + 1e-9 * i
+            return y + 1e-12 * vf(t, y, w, start)
+        return jax.lax.fori_loop(0, evals, body, y)
+
+    compiled = jax.jit(run).lower(y0, window).compile()
+    jax.block_until_ready(compiled(y0, window))
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(y0, window))
+        walls.append(time.perf_counter() - t0)
+    return 1e9 * statistics.median(walls) / (evals * rows)
+
+
+def floor(repeats: int) -> dict:
+    """The engine's cost per seed-step against the vector field alone (`STAGES` per step), on
+    the engine's batch (`FLOOR_ROWS`: kernel launches included) and on a batch so large that
+    the arithmetic dominates (`ARITHMETIC_ROWS`)."""
+    batch = _vector_field_ns(FLOOR_ROWS, 20000, repeats)
+    large = _vector_field_ns(ARITHMETIC_ROWS, 200, repeats)
+    return {"rows": FLOOR_ROWS, "ns_per_row_evaluation": batch, "arithmetic_rows": ARITHMETIC_ROWS,
+            "arithmetic_ns_per_row_evaluation": large, "stages": STAGES,
+            "floor_us_per_seed_step": 1e-3 * STAGES * batch,
+            "arithmetic_floor_us_per_seed_step": 1e-3 * STAGES * large}
+
+
 def memory(duration: float, series=()) -> int:
     p = _params(duration)
     roads = roads_for_seeds(p, jnp.arange(8, dtype=jnp.uint32))
@@ -118,6 +164,16 @@ def main(argv=None) -> int:
     print(fmt_table(mem, [("duration_s", "duration s", "g"), ("metrics_only_bytes", "metrics only, bytes", "d"),
                           ("one_series_bytes", "one series kept, bytes", "d")]))
 
+    fl = floor(args.repeats)
+    at_floor_rows = next(r for r in by_seeds if r["seeds"] == FLOOR_ROWS)
+    fl["engine_us_per_seed_step"] = at_floor_rows["us_per_seed_step"]
+    fl["engine_over_floor"] = fl["engine_us_per_seed_step"] / fl["floor_us_per_seed_step"]
+    fl["engine_over_arithmetic_floor"] = fl["engine_us_per_seed_step"] / fl["arithmetic_floor_us_per_seed_step"]
+    print(f"\nfloor: the vector field alone, x {STAGES} per step: {fl['floor_us_per_seed_step']:.3f} us per "
+          f"seed-step on {FLOOR_ROWS} rows, {fl['arithmetic_floor_us_per_seed_step']:.3f} us on {ARITHMETIC_ROWS} "
+          f"(arithmetic); the engine at {FLOOR_ROWS} seeds takes {fl['engine_us_per_seed_step']:.3f} us: "
+          f"{fl['engine_over_floor']:.1f}x and {fl['engine_over_arithmetic_floor']:.1f}x these floors")
+
     d_costs = [r["us_per_seed_step"] for r in by_duration]
     spread_duration = max(d_costs) / min(d_costs) - 1
     grow_seeds = max(r["us_per_seed_step"] / by_seeds[0]["us_per_seed_step"] for r in by_seeds) - 1
@@ -127,7 +183,7 @@ def main(argv=None) -> int:
           f"largest growth over 1 seed {grow_seeds:+.1%} (it falls as the fixed cost of a step is shared); "
           f"metrics-only memory flat in duration: {flat_memory}")
     write_json(out, {"cause": cause, "by_duration": by_duration, "by_seeds": by_seeds, "memory": mem,
-                     "summary": summary})
+                     "floor": fl, "summary": summary})
     print(f"-> {out}")
     return 0
 
