@@ -11,8 +11,9 @@ normalised) is differentiated with respect to the log of every design variable o
 at three designs (`CASES`): the paper's (sf and pf, r = 300 kg) and one whose motor saturates
 (sf, r = 2500 kg: the upper bound of the optimiser's box; the commanded torque passes the
 motor's peak torque and the smoothed saturation is active). Each gradient is computed along the
-paths the optimiser can take, at the optimiser configs' tolerance (rtol 1e-7) and, at the paper
-design, also at the default config's 1e-6:
+paths the optimiser can take, at the optimiser configs' tolerance (rtol 1e-7), reverse mode also
+at 1e-8 (the tolerance `optimise.settings` asks of it), and at the paper design also at the
+default config's 1e-6:
 
     reduced,  tsit5, engine forward mode   `jax.jacfwd` through `atid_jax.engine` (the optimiser's default)
     reduced,  tsit5, diffrax reverse mode  `jax.grad` through `simulate.solve` ([optimiser] gradient = "reverse")
@@ -72,6 +73,7 @@ REFS = (1.0, 300.0)  # m/s^2, N: the objective's normalisation
 FD_STEPS = (1e-3, 3e-3)
 FD_RTOL = 1e-10
 DEFAULT_RTOL = 1e-6  # configs/paper.toml
+REVERSE_RTOL = 1e-8  # reverse mode through diffrax: 3.6 % at 1e-7 with a saturating motor (optimise.settings)
 
 
 def optimiser_rtol() -> float:
@@ -144,7 +146,8 @@ def ad_gradient(case: str, mode: str, path: str, seeds: int, duration: float, rt
 
 def plan(case: str, opt_rtol: float, modes: list[str]) -> list[tuple[str, str, float]]:
     """(stiff modes, path, rtol) of every gradient computed for `case`."""
-    rows = [("reduced", "engine", opt_rtol), ("reduced", "diffrax-reverse", opt_rtol)]
+    rows = [("reduced", "engine", opt_rtol), ("reduced", "diffrax-reverse", opt_rtol),
+            ("reduced", "diffrax-reverse", REVERSE_RTOL)]
     if case == "sf paper":
         rows += [("reduced", "engine", DEFAULT_RTOL), ("resolved", "diffrax-forward", DEFAULT_RTOL)]
     return [r for r in rows if r[0] in modes]

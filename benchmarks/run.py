@@ -37,9 +37,9 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _util import HERE, fmt_table, write_json  # noqa: E402
-from gradient_check import optimiser_rtol as _optimiser_rtol  # noqa: E402
 
 from atid_jax.config import load_config  # noqa: E402
+from optimise.settings import GRADIENT_RTOL  # noqa: E402
 
 # name -> (script, arguments of the full run, of the quick run, output file name)
 COMPONENTS: dict[str, tuple[str, list[str], list[str], str]] = {
@@ -153,9 +153,10 @@ def summarise(folder: Path) -> list[dict[str, Any]]:
                                      e <= ACCURACY_TARGET, "solvers.json"))
     gc = _load(folder, "gradient_check")
     if gc is not None:
-        opt_rtol = _optimiser_rtol()
         for r in gc["rows"]:
-            met = r["error"] <= GRADIENT_FD_TOLERANCE if (r["model"] == "reduced" and r["rtol"] == opt_rtol) else None
+            mode = "reverse" if r["path"] == "diffrax-reverse" else "forward"
+            met = (r["error"] <= GRADIENT_FD_TOLERANCE if (r["model"] == "reduced" and r["rtol"] == GRADIENT_RTOL[mode])
+                   else None)
             rows.append(_row(f"gradient within {GRADIENT_FD_TOLERANCE:.0%} of central FD: {r['case']}, "
                              f"{len(r['variables'])} variables ({r['model']}, tsit5, {r['path']}, rtol {r['rtol']:g})",
                              f"{r['error']:.1e} of the largest component (FD spread {r['fd_spread']:.1e})",

@@ -9,7 +9,9 @@ HLO), and the thread hand-off per RK stage costs more than the kernel. The locks
 kernels of both programs, then times the engine:
 
 * cost per seed-step (wall / sum of every row's steps) for 2.5 to 80 s at 8 seeds, and for 1 to
-  256 seeds at 5 s (sf, metrics only, the paper config);
+  256 seeds at 5 s (sf, metrics only, the paper config), the repeats interleaved over the cases
+  (run one after the other, a drift of the shared machine's speed read as a trend: 2.5 s and
+  40 s measured 31 µs per loop step each when interleaved, 25 and 37 µs in sequence);
 * the memory of the compiled program (``memory_analysis()``: working memory plus results; the
   road, an argument, apart) against the duration, metrics only and with one time series kept;
 * the floor: the vector field alone, evaluated `STAGES` times per step inside one compiled loop
@@ -68,25 +70,34 @@ def partitioned_kernels(seeds: int, road_s: float, sim_s: float) -> dict:
             "engine": lock.count("outer_dimension_partitions")}
 
 
-def time_engine(seeds: int, duration: float, repeats: int) -> dict:
-    p = _params(duration)
-    roads = roads_for_seeds(p, jnp.arange(seeds, dtype=jnp.uint32))
-    compiled = jax.jit(lambda q, r: engine.integrate(MODEL, q, r)).lower(p, roads).compile()
-    out = jax.block_until_ready(compiled(p, roads))  # warm
-    walls, cpus = [], []
+def time_engine(cases: list[tuple[int, float]], repeats: int) -> list[dict]:
+    """Wall and CPU time per seed-step of each (seeds, duration). Every program is compiled and
+    warmed first, then the repeats go round-robin over the cases, so that a drift of the shared
+    machine's speed during the run falls on every case alike, not on the last ones."""
+    progs = []
+    for seeds, duration in cases:
+        p = _params(duration)
+        roads = roads_for_seeds(p, jnp.arange(seeds, dtype=jnp.uint32))
+        compiled = jax.jit(lambda q, r: engine.integrate(MODEL, q, r)).lower(p, roads).compile()
+        out = jax.block_until_ready(compiled(p, roads))  # warm
+        assert np.all(np.asarray(out.status) == engine.OK)
+        progs.append((compiled, p, roads, np.asarray(out.num_steps)))
+    walls, cpus = [[] for _ in cases], [[] for _ in cases]
     for _ in range(repeats):
-        c0, t0 = time.process_time(), time.perf_counter()
-        out = jax.block_until_ready(compiled(p, roads))
-        walls.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)
-    steps = np.asarray(out.num_steps)
-    assert np.all(np.asarray(out.status) == engine.OK)
-    wall, cpu = statistics.median(walls), statistics.median(cpus)
-    seed_steps = float(steps.sum())
-    return {"seeds": seeds, "duration_s": duration, "steps_per_seed": float(steps.mean()),
-            "loop_steps": int(steps.max()), "wall_s": wall, "cpu_s": cpu,
-            "us_per_seed_step": 1e6 * wall / seed_steps, "cpu_us_per_seed_step": 1e6 * cpu / seed_steps,
-            "us_per_loop_step": 1e6 * wall / float(steps.max())}
+        for i, (compiled, p, roads, _steps) in enumerate(progs):
+            c0, t0 = time.process_time(), time.perf_counter()
+            jax.block_until_ready(compiled(p, roads))
+            walls[i].append(time.perf_counter() - t0)
+            cpus[i].append(time.process_time() - c0)
+    rows = []
+    for (seeds, duration), (_c, _p, _r, steps), w, c in zip(cases, progs, walls, cpus, strict=True):
+        wall, cpu = statistics.median(w), statistics.median(c)
+        seed_steps = float(steps.sum())
+        rows.append({"seeds": seeds, "duration_s": duration, "steps_per_seed": float(steps.mean()),
+                     "loop_steps": int(steps.max()), "wall_s": wall, "cpu_s": cpu,
+                     "us_per_seed_step": 1e6 * wall / seed_steps, "cpu_us_per_seed_step": 1e6 * cpu / seed_steps,
+                     "us_per_loop_step": 1e6 * wall / float(steps.max())})
+    return rows
 
 
 def _vector_field_ns(rows: int, evals: int, repeats: int) -> float:
@@ -148,8 +159,8 @@ def main(argv=None) -> int:
     print(fmt_table(cause, [("road_s", "road s", "g"), ("road_bytes", "road bytes", "d"),
                             ("vmapped_diffrax", "vmap(diffeqsolve)", "d"), ("engine", "engine", "d")]))
 
-    by_duration = [time_engine(8, d, args.repeats) for d in durations]
-    by_seeds = [time_engine(s, 5.0, args.repeats) for s in seed_counts]
+    by_duration = time_engine([(8, d) for d in durations], args.repeats)
+    by_seeds = time_engine([(n, 5.0) for n in seed_counts], args.repeats)
     cols = [("seeds", "seeds", "d"), ("duration_s", "duration s", "g"), ("steps_per_seed", "steps / seed", ".0f"),
             ("wall_s", "wall s", ".3f"), ("us_per_seed_step", "us / seed-step", ".3f"),
             ("cpu_us_per_seed_step", "CPU us / seed-step", ".3f"), ("us_per_loop_step", "us / loop step", ".1f")]

@@ -152,8 +152,12 @@ class Problem:
         self.compiles: dict = {}
 
     # ---------------------------------------------------------------- pure functions (JAX)
-    def statistics(self, p: Params, roads) -> tuple[dict, dict, Array, dict]:
-        """(RMS statistics, sample peaks, ok flag, channels) of the model `p` on `roads`."""
+    def statistics(self, p: Params, roads, series: tuple[str, ...] = ()) -> tuple[dict, dict, Array, dict]:
+        """(RMS statistics, sample peaks, ok flag, channels `series`) of the model `p` on `roads`.
+
+        The objective and its gradient ask for no series: a kept series is carried, with its
+        tangents, through every step of the engine's loop (1.6x the cost of a gradient of the
+        quick config, measured); the assessment asks for the H1 channels."""
         s = self.s
         G = p.screw.transmission_rad_m
         if s.engine == "exact":
@@ -169,10 +173,10 @@ class Problem:
             ms = {k: jnp.mean(ch[k] * ch[k], axis=-1) for k in ch}
             pk = {k: jnp.max(jnp.abs(ch[k]), axis=-1) for k in ch}
             ok = jnp.all(run.result == 0)
-            series = ch
+            channels = ch
         else:  # forward mode (jacfwd) through the lockstep engine, metrics accumulated online
-            run = engine.integrate(s.model, p, roads, H1_CHANNELS)
-            ms, pk, series = run.mean_square, run.peak, run.series
+            run = engine.integrate(s.model, p, roads, series)
+            ms, pk, channels = run.mean_square, run.peak, run.series
             ok = jnp.all(run.status == engine.OK)
         mean_rms = lambda k: jnp.mean(jnp.sqrt(ms[k] + _TINY))
         st = {
@@ -194,7 +198,7 @@ class Problem:
             "peak_suspension_travel_m": amax("suspension_travel_m"),
         }
         finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in (*ms.values(), *pk.values())]))
-        return st, peaks, ok & finite, {k: series[k] for k in H1_CHANNELS}
+        return st, peaks, ok & finite, {k: channels[k] for k in series}
 
     def _margin(self, name: str, st: dict | None, der: dict, p: Params) -> tuple[Array, Array]:
         """(margin g, constrained value) of one constraint; `st` may be None for an analytic one."""
@@ -257,10 +261,10 @@ class Problem:
 
         return jax.lax.fori_loop(0, _PROJECTION_SWEEPS, sweep, u)
 
-    def _assess(self, u: Array, w: Array, roads, base: Params):
+    def _assess(self, u: Array, w: Array, roads, base: Params, series: tuple[str, ...] = ()):
         x = self.space.to_physical(u)
         p, der = derived(self.s, self.space, base, x)
-        st, peaks, ok, ch = self.statistics(p, roads)
+        st, peaks, ok, ch = self.statistics(p, roads, series)
         refs = self.references
         terms = jnp.stack([
             st["rms_body_acc_m_s2"] / refs["rms_body_acc_m_s2"],
@@ -277,7 +281,8 @@ class Problem:
         return self._assess(u, w, roads, base)[0]
 
     def assess_channels(self, u, w, roads, base):
-        return self._assess(u, w, roads, base)
+        """`assess` and the H1 channels' time series."""
+        return self._assess(u, w, roads, base, H1_CHANNELS)
 
     def lagrangian(self, u, lam, rho, w, roads, base):
         """Augmented Lagrangian (see the module docstring) and the assessment as aux."""

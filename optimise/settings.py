@@ -139,6 +139,10 @@ class ConstraintsSpec:
 
 
 GRADIENT_MODES = ("forward", "reverse")  # how the objective is differentiated (docs/optimisation.md)
+# Largest solver rtol at which each gradient mode of an explicit method is within 1 % of central
+# differences at every checked design (benchmarks/gradient_check.py: forward through the engine
+# 0.8 % at 1e-7; reverse through diffrax 3.6 % at 1e-7 with a saturating motor, 0.3 % at 1e-8).
+GRADIENT_RTOL = {"forward": 1e-7, "reverse": 1e-8}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -372,6 +376,21 @@ def load_settings(path: str | Path, overrides: dict | None = None) -> Settings:
     flywheel = _flywheel(src, _table(src, rel, "flywheel"))
     preload = _preload(src, _table(src, rel, "preload"))
     optimiser = _optimiser(src, _table(src, raw, "optimiser"))
+    if engine == "time" and optimiser.gradient == "forward" and params.solver.method not in EXPLICIT_METHODS:
+        # the lockstep engine's implicit step solves its stages with a custom-VJP root finder,
+        # which has no forward-mode derivative
+        raise ConfigError(
+            f"{src}: optimiser.gradient = 'forward' needs an explicit solver.method (one of "
+            f"{', '.join(repr(m) for m in EXPLICIT_METHODS)}), got {params.solver.method!r}; for an implicit "
+            "method set optimiser.gradient = 'reverse'"
+        )
+    limit = GRADIENT_RTOL[optimiser.gradient]
+    if engine == "time" and params.solver.method in EXPLICIT_METHODS and params.solver.rtol > limit:
+        warnings.warn(ConfigWarning(
+            f"{src}: solver.rtol = {params.solver.rtol:g} with optimiser.gradient = {optimiser.gradient!r}: "
+            f"the tangent of an explicit solve is not error-controlled, and this mode's gradients are "
+            f"within 1 % of central differences only at rtol <= {limit:g} (benchmarks/gradient_check.py)"
+        ), stacklevel=2)
     pareto = _pareto(src, _table(src, raw, "pareto"), optimiser)
     return Settings(
         src, raw, params, model, engine, out, variables, weights, constraints, flywheel, preload,

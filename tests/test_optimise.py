@@ -108,10 +108,36 @@ def test_an_explicit_solver_for_gradients_is_warned_about(tmp_path):
         load_settings(QUICK, {"optimise.out": str(tmp_path), "solver.method": "tsit5",
                               "model.stiff_modes": "resolved"})
         load_settings(QUICK, {"optimise.out": str(tmp_path)})  # tsit5 on the reduced model: no warning
-        load_settings(QUICK, {"optimise.out": str(tmp_path), "solver.method": "kvaerno5",
-                              "model.stiff_modes": "resolved"})  # implicit: no warning
+        load_settings(QUICK, {"optimise.out": str(tmp_path), "solver.method": "kvaerno5", "solver.rtol": 1e-8,
+                              "model.stiff_modes": "resolved", "optimiser.gradient": "reverse"})  # implicit: no warning
     msgs = [str(w.message) for w in caught if issubclass(w.category, ConfigWarning)]
     assert len(msgs) == 1 and "solver.method = 'tsit5' is explicit" in msgs[0] and "\n" not in msgs[0]
+
+
+def test_reverse_mode_at_a_loose_tolerance_is_warned_about(tmp_path):
+    """Reverse mode through diffrax needs rtol 1e-8 for gradients within 1 % of central
+    differences (benchmarks/gradient_check.py); forward mode, the default, 1e-7."""
+    import warnings
+
+    from atid_jax.errors import ConfigWarning
+
+    base = {"optimise.out": str(tmp_path)}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        load_settings(QUICK, base | {"optimiser.gradient": "reverse"})  # quick config: rtol 1e-7
+        load_settings(QUICK, base | {"optimiser.gradient": "reverse", "solver.rtol": 1e-8})
+        load_settings(QUICK, base)  # forward at 1e-7
+        load_settings(QUICK, base | {"solver.method": "kvaerno5", "optimiser.gradient": "reverse"})  # implicit
+    msgs = [str(w.message) for w in caught if issubclass(w.category, ConfigWarning)]
+    assert len(msgs) == 1 and "optimiser.gradient = 'reverse'" in msgs[0] and "rtol <= 1e-08" in msgs[0]
+
+
+def test_forward_mode_with_an_implicit_method_is_refused_in_one_line(tmp_path):
+    with pytest.raises(ConfigError, match="optimiser.gradient = 'forward' needs an explicit solver.method") as e:
+        load_settings(QUICK, {"optimise.out": str(tmp_path), "solver.method": "kvaerno5"})
+    assert "\n" not in str(e.value)
+    load_settings(QUICK, {"optimise.out": str(tmp_path), "solver.method": "kvaerno5",
+                          "optimiser.gradient": "reverse"})  # reverse mode differentiates it
 
 
 def test_optimiser_cli_prints_the_warning_as_one_line(tmp_path, capsys):
@@ -240,8 +266,8 @@ class _FaultyProblem(Problem):
     key: str
     fault = None
 
-    def statistics(self, p, roads):
-        st, peaks, ok, ch = super().statistics(p, roads)
+    def statistics(self, p, roads, series=()):
+        st, peaks, ok, ch = super().statistics(p, roads, series)
         return dict(st, **{self.key: self.fault(st[self.key], p.control.r_kg > self.threshold)}), peaks, ok, ch
 
 
@@ -287,8 +313,8 @@ def test_nan_initial_design_is_an_error(tmp_path):
     s = linear_settings(tmp_path)
 
     class Bad(Problem):
-        def statistics(self, p, roads):
-            st, peaks, ok, ch = super().statistics(p, roads)
+        def statistics(self, p, roads, series=()):
+            st, peaks, ok, ch = super().statistics(p, roads, series)
             return dict(st, rms_tire_load_N=jnp.nan * st["rms_tire_load_N"]), peaks, ok, ch
 
     with pytest.raises(SolverError, match="initial design"):
