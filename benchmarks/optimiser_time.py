@@ -10,7 +10,7 @@ the validation on fresh roads included; the figures excluded). The two runs' fin
 are recorded beside the times: a faster optimiser must still land on the same design.
 
     python benchmarks/optimiser_time.py           # optimise_quick.toml (15 iterations) and optimise.toml
-                                                  # (cut to 4 of its 30 iterations), ~30 min on 2 cores
+                                                  # (cut to 4 of its 30 iterations), ~12 min on 2 cores
     python benchmarks/optimiser_time.py --quick   # optimise_quick.toml cut to 3 iterations
 
 Writes benchmarks/results_optimiser_time.json (--quick: benchmarks/quick/).
