@@ -2,14 +2,12 @@
 
 Datasets are generated with the project's own elements (atid_jax.identify.synth) into tmp_path,
 with 1 % force noise, 16-bit load-cell quantisation and 1 um encoder quantisation. The fast tests
-share one record size, so the solver compiles once per actuator. Bigger ones are @slow and scale
-with ATID_TEST_SCALE (default 1).
+share one record size, so the solver compiles once per actuator. Bigger ones are @slow.
 """
 
 from __future__ import annotations
 
 import json
-import os
 
 import pytest
 
@@ -17,8 +15,6 @@ from atid_jax.cli import main
 from atid_jax.identify import Settings, identify, load_dataset, synth
 from atid_jax.identify.effects import EFFECTS
 from atid_jax.identify.settings import ALL_EFFECTS
-
-SCALE = float(os.environ.get("ATID_TEST_SCALE", "1"))
 
 
 def _run(tmp_path_factory, name, actuator="drive", effects=None, seed=1, **kw):
@@ -123,7 +119,7 @@ def test_each_effect_found_first_drive(tmp_path_factory, effect):
         effect,
         effects={effect: None},
         seed=1,
-        duration_s=4.0 * SCALE,
+        duration_s=4.0,
         temperature=(effect == "temperature_drift"),
     )
     assert res.added and res.added[0]["name"] == effect
@@ -133,7 +129,7 @@ def test_each_effect_found_first_drive(tmp_path_factory, effect):
 @pytest.mark.slow
 def test_offset_found_first_sf(tmp_path_factory):
     res = _run(
-        tmp_path_factory, "offset_sf", actuator="sf", effects={"offset": None}, seed=4, duration_s=4.0 * SCALE
+        tmp_path_factory, "offset_sf", actuator="sf", effects={"offset": None}, seed=4, duration_s=4.0
     )
     assert res.added and res.added[0]["name"] == "offset"
     assert res.final.nrmse_val <= 0.5 * res.declared.nrmse_val
