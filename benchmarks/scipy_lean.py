@@ -235,32 +235,36 @@ def make_rhs(model: str, P: dict, road_samples, dt: float):
 
     road_q = _road_function(road_samples, dt)
 
+    def quarter_car(t, x_s, v_s, x_u, v_u, x_b, v_b, yy, yd):
+        """The forces both models share: tyre, spring, tuned branch, motor, contact, screw friction."""
+        tire = K_t * (x_u - road_q(t))
+        spring = K * (x_s - x_u)
+        f_b = k * (x_s - x_b) + c * (v_s - v_b)
+        a_s = (-spring - f_b) / m_s
+        omega = G * yd
+        # motor: T_e = clip_w(command; T_lim(omega)), T_lim = T_peak w_r / (w_r + ramp(|omega| - w_r))
+        cmd = -r * a_s * inv_G
+        if limits:
+            xo = abs(omega) - w_r
+            over = (xo if xo > 0.0 else 0.0) + 0.5 * w2_speed / (sqrt(xo * xo + w2_speed) + abs(xo))
+            lim = Tw_r / (w_r + over)
+            hi, lo = cmd + lim, cmd - lim
+            t_e = 0.5 * (sqrt(hi * hi + w2_t) - sqrt(lo * lo + w2_t))
+        else:
+            t_e = cmd
+        # screw-nut contact F_d = D_w(k_s d + c_s d'; k_s eps)
+        u = k_s * (x_b - x_u - yy) + c_s * (v_b - v_u - yd)
+        lo, hi = u - a_c, u + a_c
+        f_d = u + 0.5 * (sqrt(lo * lo + w2_c) - sqrt(hi * hi + w2_c))
+        t_f = T_c * tanh(omega / w_screw) + T_v * omega
+        return tire, spring, f_b, a_s, omega, G * t_e, f_d, t_f
+
     if model == "sf":
         b = P["b"]
 
         def rhs(t, y):
             x_s, v_s, x_u, v_u, x_b, v_b, yy, yd = y.tolist()
-            tire = K_t * (x_u - road_q(t))
-            spring = K * (x_s - x_u)
-            f_b = k * (x_s - x_b) + c * (v_s - v_b)
-            a_s = (-spring - f_b) / m_s
-            omega = G * yd
-            # motor: T_e = clip_w(command; T_lim(omega)), T_lim = T_peak w_r / (w_r + ramp(|omega| - w_r))
-            cmd = -r * a_s * inv_G
-            if limits:
-                xo = abs(omega) - w_r
-                over = (xo if xo > 0.0 else 0.0) + 0.5 * w2_speed / (sqrt(xo * xo + w2_speed) + abs(xo))
-                lim = Tw_r / (w_r + over)
-                hi, lo = cmd + lim, cmd - lim
-                t_e = 0.5 * (sqrt(hi * hi + w2_t) - sqrt(lo * lo + w2_t))
-            else:
-                t_e = cmd
-            f_a = G * t_e
-            # screw-nut contact F_d = D_w(k_s d + c_s d'; k_s eps)
-            u = k_s * (x_b - x_u - yy) + c_s * (v_b - v_u - yd)
-            lo, hi = u - a_c, u + a_c
-            f_d = u + 0.5 * (sqrt(lo * lo + w2_c) - sqrt(hi * hi + w2_c))
-            t_f = T_c * tanh(omega / w_screw) + T_v * omega
+            tire, spring, f_b, a_s, omega, f_a, f_d, t_f = quarter_car(t, x_s, v_s, x_u, v_u, x_b, v_b, yy, yd)
             if parallel:
                 a_b = (f_b - f_d + f_a) / m_n
                 a_u = (spring + f_d - f_a - tire) / m_u
@@ -284,25 +288,7 @@ def make_rhs(model: str, P: dict, road_samples, dt: float):
     def rhs(t, y):
         yl = y.tolist()
         x_s, v_s, x_u, v_u, x_b, v_b, yy, yd = yl[:8]
-        tire = K_t * (x_u - road_q(t))
-        spring = K * (x_s - x_u)
-        f_b = k * (x_s - x_b) + c * (v_s - v_b)
-        a_s = (-spring - f_b) / m_s
-        omega = G * yd
-        cmd = -r * a_s * inv_G
-        if limits:
-            xo = abs(omega) - w_r
-            over = (xo if xo > 0.0 else 0.0) + 0.5 * w2_speed / (sqrt(xo * xo + w2_speed) + abs(xo))
-            lim = Tw_r / (w_r + over)
-            hi, lo = cmd + lim, cmd - lim
-            t_e = 0.5 * (sqrt(hi * hi + w2_t) - sqrt(lo * lo + w2_t))
-        else:
-            t_e = cmd
-        f_a = G * t_e
-        u = k_s * (x_b - x_u - yy) + c_s * (v_b - v_u - yd)
-        lo, hi = u - a_c, u + a_c
-        f_d = u + 0.5 * (sqrt(lo * lo + w2_c) - sqrt(hi * hi + w2_c))
-        t_f = T_c * tanh(omega / w_screw) + T_v * omega
+        tire, spring, f_b, a_s, omega, f_a, f_d, t_f = quarter_car(t, x_s, v_s, x_u, v_u, x_b, v_b, yy, yd)
         # planets: mesh force F_p,i = D_w(k_r (s - p_i) + c_r (s' - p_i'); k_r g_r,i), pin friction
         s_c, s_cd = RG * yy, RG * yd
         pdd = [0.0] * n

@@ -10,8 +10,7 @@ kernels of both programs, then times the engine:
 
 * cost per seed-step (wall / sum of every row's steps) for 2.5 to 80 s at 8 seeds, and for 1 to
   256 seeds at 5 s (sf, metrics only, the paper config), the repeats interleaved over the cases
-  (run one after the other, a drift of the shared machine's speed read as a trend: 2.5 s and
-  40 s measured 31 µs per loop step each when interleaved, 25 and 37 µs in sequence);
+  (run one after the other, a drift of the shared machine's speed read as a trend);
 * the memory of the compiled program (``memory_analysis()``: working memory plus results; the
   road, an argument, apart) against the duration, metrics only and with one time series kept;
 * the floor: the vector field alone, evaluated `STAGES` times per step inside one compiled loop

@@ -14,10 +14,10 @@ acceleration, tyre load, suspension travel, actuator power) this reports
 
 Tolerances: the frozen-step tangent of the adaptive solve is not error-controlled, so it is a few
 times less accurate than the solution (benchmarks/gradient_check.py) and moves with the step
-sequence (a roundoff-level change of the program can shift it). Measured on sf, 2 seeds x 2 s,
-against converged central differences: worst error 2.6 % at rtol 1e-7 (d rms tyre load / d lead),
-0.1 to 0.5 % at 1e-8. So the gradient is computed at ``rtol = min(solver.rtol, GRADIENT_RTOL)``
-(1e-8; the config's 1e-6 gives ~3 %, the optimiser configs' 1e-7 ~0.5-3 %), with atol scaled by
+sequence (a roundoff-level change of the program can shift it). Measured with this command
+(sf, 2 seeds x 2 s, ``--check-fd --rtol R``; docs/sensitivity.md): worst entry 2.6 % off the
+converged central differences at R = 1e-7, 0.1 to 0.5 % at 1e-8. So the gradient is computed at
+``rtol = min(solver.rtol, GRADIENT_RTOL)`` (1e-8), with atol scaled by
 the same factor, unless ``--rtol`` says otherwise; the output states the tolerance used.
 
 Zeros, without NaN or inf:
@@ -37,20 +37,19 @@ and non-finite gradients are `SolverError` s, never printed as numbers.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
 import functools
 import json
-import logging
 import math
 import time
 
 import numpy as np
 
+from ..compiled import CompileCache
 from ..errors import ConfigError, SolverError
 from ..metrics import METRICS as _METRIC_DEFS
 from ..params import SECTIONS, Params, rule_of
-from ._common import add_config_args, add_run_args, format_table, params_from_args
+from ._common import add_config_args, add_run_args, format_table, params_from_args, runtime_checks_as_errors
 
 __all__ = ["METRICS", "GRADIENT_RTOL", "FD_RTOL", "FD_STEP", "parse_params", "sensitivity", "register", "run"]
 
@@ -222,7 +221,7 @@ def _fd_program(model, names, p, xs, roads):
     return ms.reshape(n_points, n_seeds, -1), run
 
 
-_PROGRAMS: dict = {}  # key of structure (never values) -> compiled program
+_PROGRAMS = CompileCache()  # key of structure (never values) -> compiled program
 
 
 def _compiled(kind: str, model: str, names: tuple[str, ...], p: Params, x, roads):
@@ -236,39 +235,8 @@ def _compiled(kind: str, model: str, names: tuple[str, ...], p: Params, x, roads
         return treedef, tuple((jnp.shape(v), jnp.result_type(v)) for v in leaves)
 
     key = (kind, model, names, structure(p), structure(roads), jnp.shape(x))
-    hit = _PROGRAMS.get(key)
-    if hit is not None:
-        return hit, 0.0
     fn = {"ad": _ad_program, "fd": _fd_program}[kind]
-    t0 = time.perf_counter()
-    program = jax.jit(functools.partial(fn, model, names)).lower(p, x, roads).compile()
-    _PROGRAMS[key] = program
-    return program, time.perf_counter() - t0
-
-
-@contextlib.contextmanager
-def _runtime_checks_as_errors(model: str, p: Params, debug: bool):
-    """A check failing inside the compiled solve (an equinox runtime error) -> one-line
-    `SolverError`, as ``simulate`` reports it (JAX's callback log is silenced unless --debug)."""
-    import jax
-
-    from .simulate import _runtime_check_message
-
-    log = logging.getLogger("jax._src.callback")
-    level = log.level
-    if not debug:
-        log.setLevel(logging.CRITICAL)
-    try:
-        yield
-    except jax.errors.JaxRuntimeError as exc:
-        s = p.solver
-        raise SolverError(
-            f"solve of model {model!r} aborted by a runtime check inside the solver: "
-            f"{_runtime_check_message(exc)} (solver.method = {s.method!r}, solver.rtol = {s.rtol:g}, "
-            f"solver.duration_s = {s.duration_s:g}); --debug shows the traceback"
-        ) from exc
-    finally:
-        log.setLevel(level)
+    return _PROGRAMS.get(key, lambda: jax.jit(functools.partial(fn, model, names)).lower(p, x, roads).compile())
 
 
 # --------------------------------------------------------------------------- computation
@@ -337,7 +305,7 @@ def sensitivity(
     roads = roads_for_seeds(p, jnp.asarray(seeds, dtype=jnp.uint32))
     x0 = np.asarray([float(_leaf(n)(p)) for n in names], dtype=np.float64)
 
-    with _runtime_checks_as_errors(model, p, debug):
+    with runtime_checks_as_errors(model, p, debug):
         program, compile_s = _compiled("ad", model, names, p, jnp.asarray(x0), roads)
         t0 = time.perf_counter()
         jac, run = jax.block_until_ready(program(p, jnp.asarray(x0), roads))
@@ -364,7 +332,7 @@ def sensitivity(
         pf = _with_tolerance(params, fd_rtol)
         xs, stencils = _fd_points(names, x0)
         t0 = time.perf_counter()
-        with _runtime_checks_as_errors(model, pf, debug):
+        with runtime_checks_as_errors(model, pf, debug):
             program, fd_compile_s = _compiled("fd", model, names, pf, jnp.asarray(xs), roads)
             t1 = time.perf_counter()
             ms_fd, run_fd = jax.block_until_ready(program(pf, jnp.asarray(xs), roads))

@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import math
 import time
 
 import numpy as np
 
 from .. import metrics as metrics_mod
-from ..errors import ConfigError, SolverError
+from ..errors import ConfigError
 from ..provenance import provenance
-from ._common import add_config_args, add_run_args, format_table, params_from_args
+from ._common import add_config_args, add_run_args, format_table, params_from_args, runtime_checks_as_errors
 
 _REPORTED = (
     "rms_body_acc_m_s2",
@@ -66,38 +65,11 @@ def _exact(params) -> dict:
     return out
 
 
-def _runtime_check_message(exc: Exception) -> str:
-    """The one meaningful line of a JAX runtime error (e.g. an equinox check inside diffrax)."""
-    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-    for ln in lines:
-        if "RuntimeError:" in ln and "Traceback" not in ln:
-            return ln.split("RuntimeError:", 1)[1].strip()
-    return lines[0][:200] if lines else type(exc).__name__
-
-
 def _time_domain(model: str, params, debug: bool = False) -> dict:
-    import jax
-
     from ..simulate import run_monte_carlo
 
-    # a failed check inside the compiled solve is also logged, traceback and all, by JAX's
-    # callback machinery; the SolverError below says it in one line (--debug keeps the log)
-    log = logging.getLogger("jax._src.callback")
-    level = log.level
-    if not debug:
-        log.setLevel(logging.CRITICAL)
-    try:
+    with runtime_checks_as_errors(model, params, debug):
         res = run_monte_carlo(model, params)
-    except jax.errors.JaxRuntimeError as exc:  # a check inside the compiled solve, not a result code
-        s = params.solver
-        raise SolverError(
-            f"solve of model {model!r} aborted by a runtime check inside the solver: "
-            f"{_runtime_check_message(exc)} (solver.method = {s.method!r}, solver.duration_s = "
-            f"{s.duration_s:g}, solver.transient_s = {s.transient_s:g}, solver.save_rate_hz = "
-            f"{s.save_rate_hz:g}); --debug shows the traceback"
-        ) from exc
-    finally:
-        log.setLevel(level)
     out = {name: metrics_mod.estimate(res.metrics[name]).as_dict() for name in _REPORTED}
     steps = np.asarray(res.run.num_steps)
     out["timing"] = {"compile_s": res.compile_s, "run_s": res.run_s}
