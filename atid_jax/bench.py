@@ -43,9 +43,17 @@ class Sinusoid(eqx.Module):
         return -self.amplitude_m * w * w * jnp.sin(w * t)
 
 
-def bench_force(model: str, p: Params, motion, ts, torque_command_Nm=0.0, exact: bool = False) -> Array:
+def bench_force(model: str, p: Params, motion, ts, torque_command_Nm=0.0, exact: bool = False, *,
+                adjoint=None, max_steps: int | None = None, with_result: bool = False) -> Array | tuple:
     """Rig force on the rod (N) at times `ts` for a prescribed `motion` (position/velocity/
-    acceleration methods of t). The motor is commanded a constant torque (default 0)."""
+    acceleration methods of t; e.g. `Sinusoid`, or `identify.fullband.SampledMotion` of a
+    measured displacement). The motor is commanded a constant torque (default 0).
+
+    The screw starts at the rod's position and speed (no impact, contact force 0). `adjoint`:
+    a diffrax adjoint (``diffrax.ForwardMode()`` for `jax.jvp` / `jax.jacfwd` through the
+    solve); `max_steps`: default ``p.solver.max_steps``. ``with_result=True`` returns
+    ``(force, result, num_steps)`` with the solve's `diffrax.RESULTS` (a failed solve is then
+    reported there instead of raising; its force is not to be used)."""
     solver, controller = make_solver(p.solver)
     w = widths(p, exact)
 
@@ -61,11 +69,15 @@ def bench_force(model: str, p: Params, motion, ts, torque_command_Nm=0.0, exact:
         return p.screw.node_mass_kg * motion.acceleration(t) + act.nut_force_N - f_node
 
     x0 = jnp.zeros(internal_size(model, p))
-    # start the screw moving with the rod, so the run begins without an impact
-    x0 = x0.at[1].set(motion.velocity(0.0))
+    # start the screw with the rod (position and speed), so the run begins without an impact
+    x0 = x0.at[0].set(motion.position(0.0)).at[1].set(motion.velocity(0.0))
+    extra = {} if adjoint is None else {"adjoint": adjoint}
     sol = dfx.diffeqsolve(
-        dfx.ODETerm(field), solver, 0.0, float(ts[-1]), 1e-5, x0,
+        dfx.ODETerm(field), solver, 0.0, ts[-1], 1e-5, x0,
         saveat=dfx.SaveAt(ts=jnp.asarray(ts), fn=force),
-        stepsize_controller=controller, max_steps=p.solver.max_steps,
+        stepsize_controller=controller, max_steps=p.solver.max_steps if max_steps is None else max_steps,
+        throw=not with_result, **extra,
     )
+    if with_result:
+        return sol.ys, sol.result, sol.stats["num_steps"]
     return sol.ys

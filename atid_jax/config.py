@@ -1,4 +1,7 @@
-"""Load and validate configs: TOML file + ``--set section.name=value`` overrides -> `Params`.
+"""Load and validate configs: TOML file(s) + ``--set section.name=value`` overrides -> `Params`.
+
+The first file is the base config; each later file is an overlay (any subset of its sections
+and keys), merged key by key by `merge_overlay`, later files winning; ``--set`` applies last.
 
 Every check reads its rule from the field metadata in `atid_jax.params`; an invalid value raises
 `ConfigError` naming the file (or ``--set``), the field, the value and what was expected.
@@ -11,10 +14,11 @@ refused, because a unit slip (grams or tonnes for kg, mm for m, N/mm for N/m) is
 
 from __future__ import annotations
 
+import copy
 import math
 import tomllib
 import warnings
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +27,7 @@ from .params import SECTIONS, Params, Rule, field_names, rule_of
 
 __all__ = [
     "load_config", "parse_override", "from_dict", "default_config_path", "read_toml", "check_value",
-    "check_field", "check_consistency", "check_model",
+    "check_field", "check_consistency", "check_model", "merge_overlay", "config_paths", "read_configs",
     "UNIT_FACTOR", "MIN_SAVED_SAMPLES",
 ]
 
@@ -176,6 +180,8 @@ def from_dict(
     sections = {}
     for sec, cls in SECTIONS.items():
         table = raw.get(sec)
+        if table is None and all(_default(sec, n) is not None for n in field_names(sec)):
+            table = {}  # every key has a default: the section may be omitted
         if table is None:
             raise ConfigError(f"{source}: missing section [{sec}]")
         if not isinstance(table, Mapping):
@@ -189,13 +195,22 @@ def from_dict(
         values = {}
         for name in names:
             if name not in table:
-                raise ConfigError(f"{source}: missing key {sec}.{name}")
+                default = _default(sec, name)
+                if default is None:
+                    raise ConfigError(f"{source}: missing key {sec}.{name}")
+                values[name] = default
+                continue
             where = origins.get(f"{sec}.{name}", source)
             values[name] = _check(f"{where}: {sec}.{name}", rule_of(sec, name), table[name])
         sections[sec] = cls(**values)
     params = Params(**sections)
     check_consistency(params, source)
     return params
+
+
+def _default(sec: str, name: str) -> Any:
+    """The value of `sec.name` when a config omits it, or None where the key is required."""
+    return getattr(rule_of(sec, name), "default", None)
 
 
 def check_consistency(p: Params, source: str) -> None:
@@ -211,6 +226,12 @@ def check_consistency(p: Params, source: str) -> None:
         raise ConfigError(
             f"{source}: gear.planet_backlash_m has {len(g.planet_backlash_m)} values: expected "
             f"one per planet (gear.planet_count = {g.planet_count}) or an empty list"
+        )
+    if p.effects.dahl_stiffness_Nm_rad > 0 and p.effects.friction_backlash_rad > 0:
+        raise ConfigError(
+            f"{source}: effects.dahl_stiffness_Nm_rad = {p.effects.dahl_stiffness_Nm_rad!r} and "
+            f"effects.friction_backlash_rad = {p.effects.friction_backlash_rad!r}: expected at most one "
+            "of the two pre-sliding models to be nonzero"
         )
     s = p.solver
     if s.transient_s >= s.duration_s:
@@ -291,21 +312,108 @@ def check_field(sec: Any, name: Any, where: str) -> tuple[str, str]:
     return sec, name
 
 
-def load_config(
-    path: str | Path | None = None, overrides: Iterable[str] = ()
-) -> Params:
-    """Read a TOML config, apply ``--set`` overrides, validate, and return `Params`."""
-    path = Path(path) if path is not None else default_config_path()
-    raw = read_toml(path)
+def merge_overlay(
+    base: Mapping[str, Any], overlay: Mapping[str, Any], source: str,
+    origins: Mapping[str, str] | None = None,
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """`base` with `overlay` merged into it, table by table and key by key, and the origins.
+
+    Both are tables of tables (TOML files as read). A key of `overlay` replaces the same key
+    of `base`, except where both hold tables: those are merged the same way, recursively;
+    sections and keys that `overlay` does not name are kept. `origins` maps ``"section.name"``
+    (deeper keys joined with dots) to where a value came from; the result's origins are a copy
+    with every key that `overlay` sets mapped to `source`. Pure: neither input is changed. Which
+    keys may exist is not checked here (see `check_field`); a value of `overlay`'s top level that
+    is not a table is a `ConfigError` naming `source`."""
+    if not isinstance(overlay, Mapping):
+        raise ConfigError(f"{source}: expected a table of sections, got {_short(overlay)}")
+    merged = copy.deepcopy(dict(base))
+    out_origins = dict(origins or {})
+
+    def merge(into: dict, table: Mapping, prefix: str) -> None:
+        for key, value in table.items():
+            where = f"{prefix}.{key}" if prefix else str(key)
+            if not prefix and not isinstance(value, Mapping):
+                raise ConfigError(
+                    f"{source}: [{_label(key)}] must be a table of keys, got {_short(value)}; an overlay "
+                    "holds sections such as [screw] static_friction_Nm = 0.3"
+                )
+            old = into.get(key)
+            if isinstance(value, Mapping) and (old is None or isinstance(old, Mapping)):
+                into[key] = sub = dict(old or {})
+                merge(sub, value, where)
+                if prefix:
+                    out_origins[where] = source
+            elif isinstance(value, Mapping) and not prefix:
+                raise ConfigError(
+                    f"{source}: [{_label(key)}] overlays {_short(old)}, which is not a table"
+                )
+            else:
+                into[key] = copy.deepcopy(value)
+                out_origins[where] = source
+
+    merge(merged, overlay, "")
+    return merged, out_origins
+
+
+def config_paths(path: str | Path | Sequence[str | Path] | None = None) -> list[Path]:
+    """One path, a sequence of paths (base first, then overlays) or None (the default
+    config) -> the list of config files."""
+    if path is None:
+        return [default_config_path()]
+    if isinstance(path, (str, Path)):
+        return [Path(path)]
+    paths = [Path(p) for p in path]
+    return paths or [default_config_path()]
+
+
+def _check_keys(raw: Mapping[str, Any], source: str) -> None:
+    """Every section and key of `raw` (a file read by `read_toml`) names a `Params` field."""
+    for sec, table in raw.items():
+        if not isinstance(table, Mapping):
+            continue  # not a table: `merge_overlay` (an overlay) or `from_dict` (the base) says so
+        for name in table:
+            check_field(sec, name, source)
+
+
+def read_configs(
+    path: str | Path | Sequence[str | Path] | None = None,
+) -> tuple[dict[str, Any], dict[str, str], str]:
+    """Read the base config and its overlays and merge them (`merge_overlay`).
+
+    Returns (raw, origins, source): the merged tables; where each value came from (empty for a
+    single file, whose values all come from `source`); and the files joined by " + ". An
+    unknown section or key of an overlay is a `ConfigError` naming the overlay and the key."""
+    paths = config_paths(path)
+    raw = read_toml(paths[0])
     origins: dict[str, str] = {}
+    if len(paths) > 1:
+        base = str(paths[0])
+        _check_keys(raw, base)
+        origins = {f"{sec}.{name}": base for sec, table in raw.items() if isinstance(table, Mapping)
+                   for name in table}
+    for overlay_path in paths[1:]:
+        overlay = read_toml(overlay_path)
+        _check_keys(overlay, str(overlay_path))
+        raw, origins = merge_overlay(raw, overlay, str(overlay_path), origins)
+    return raw, origins, " + ".join(str(p) for p in paths)
+
+
+def load_config(
+    path: str | Path | Sequence[str | Path] | None = None, overrides: Iterable[str] = ()
+) -> Params:
+    """Read a TOML config (or a base config and overlays, later files winning key by key),
+    apply ``--set`` overrides, validate, and return `Params`."""
+    paths = config_paths(path)
+    raw, origins, files = read_configs(paths)
     overrides = list(overrides)
     for text in overrides:
         sec, name, value = parse_override(text)
         check_field(sec, name, f"--set {_short(text)}")
         table = raw.setdefault(sec, {})
         if not isinstance(table, dict):
-            raise ConfigError(f"{path}: [{sec}] must be a table, got {_short(table)}")
+            raise ConfigError(f"{paths[0]}: [{sec}] must be a table, got {_short(table)}")
         table[name] = value
         origins[f"{sec}.{name}"] = "--set"
-    source = f"{path} (with --set)" if overrides else str(path)
+    source = f"{files} (with --set)" if overrides else files
     return from_dict(raw, source=source, origins=origins)

@@ -25,6 +25,7 @@ __all__ = [
     "Control",
     "Screw",
     "Motor",
+    "Effects",
     "Gear",
     "Road",
     "Smoothing",
@@ -62,6 +63,7 @@ class Rule:
     choices: tuple[str, ...] = ()
     typical: tuple[float, float] | None = None
     unit: str = ""
+    default: Any = None  # value of a key a config may omit (None: the key is required)
 
     def expected(self) -> str:
         """A human description of what the rule accepts."""
@@ -86,8 +88,9 @@ def transmission_rad_m(lead_m):
     return 2.0 * math.pi / lead_m
 
 
-def _num(low=None, high=None, *, low_open=False, high_open=False, static=False, typical=None, unit=""):
-    rule = Rule("float", low, high, low_open, high_open, typical=typical, unit=unit)
+def _num(low=None, high=None, *, low_open=False, high_open=False, static=False, typical=None, unit="",
+         default=None):
+    rule = Rule("float", low, high, low_open, high_open, typical=typical, unit=unit, default=default)
     return eqx.field(static=static, metadata={"rule": rule})
 
 
@@ -160,6 +163,52 @@ class Motor(eqx.Module):
         return self.rated_speed_rpm * 2.0 * math.pi / 60.0
 
 
+class Effects(eqx.Module):
+    """Actuator effects beyond MODEL.md's friction law, on the screw rotor (`elements.friction`,
+    `elements.periodic`, `elements.motor`); each is absent at 0, the default, so a config may
+    omit any key or the whole section. Rotary quantities: torque on the screw (N·m), screw
+    speed w = G y' (rad/s), screw angle theta = G y (rad). `identify` writes them, mapped from
+    its axial fit through the lead (F = G T, v = w / G), into ``calibrated.toml``.
+
+    Screw friction torque (the declared T_c sgn w + T_v w, then these terms)::
+
+        T_f = (1 + alpha dT) (T_c sgn w + T_v w) + (dT_s exp(-(w / w_s)^2) + mu |F_d| / G) sgn w
+              + dT_c sgn^2 w + dT_v w sgn w + c_2 w |w|
+        T_p = A cos(2 pi theta / period) + B sin(2 pi theta / period)   (a torque the motion must
+              overcome, opposing the rotor like T_f)
+
+    Pre-sliding (Dahl), with ``dahl_stiffness_Nm_rad`` > 0: the Coulomb part of T_f becomes a
+    state T_d, dT_d/dt = sigma w (1 - T_d sgn(w) / T_lim) (`elements.dahl_rate`; T_lim the
+    Coulomb level with the terms above), in both stiff-mode treatments.
+    Backlash in series with the Coulomb friction, with ``friction_backlash_rad`` > 0: the
+    friction element is a state behind a play of that total angle, dragged once the rotor has
+    crossed it (`elements.play_engagement`, `play_drag_rate`, relaxed in
+    ``model.stick_relaxation_s``); the Coulomb part then acts as the relaxed stick-slip element
+    in both stiff-mode treatments, with its band opening only toward the engaged side.
+    Motor lag: the delivered torque follows the limited command through 1 / (1 + tau s), a
+    state of its own.
+
+    Every field is static: an effect at 0 is left out of the compiled program, so the paper's
+    model pays nothing for the library; each set of values compiles its own program, and the
+    effects cannot be swept by vmap or differentiated (they are calibrated, not designed).
+    """
+
+    coulomb_asymmetry_Nm: float = _num(-50.0, 50.0, unit="N·m", static=True, default=0.0)  # T_c+- = T_c +- dT_c
+    viscous_asymmetry_Nms: float = _num(-10.0, 10.0, unit="N·m·s/rad", static=True, default=0.0)  # T_v+- = T_v +- dT_v
+    stribeck_torque_Nm: float = _num(-50.0, 50.0, unit="N·m", static=True, default=0.0)  # static minus Coulomb, dT_s
+    stribeck_speed_rad_s: float = positive(1e4, unit="rad/s", static=True, default=1.0)  # w_s (used when dT_s != 0)
+    load_friction_coefficient: float = _num(-1.0, 1.0, static=True, default=0.0)  # mu: axial friction per newton of F_d
+    periodic_cos_Nm: float = _num(-50.0, 50.0, unit="N·m", static=True, default=0.0)  # A
+    periodic_sin_Nm: float = _num(-50.0, 50.0, unit="N·m", static=True, default=0.0)  # B
+    periodic_period_rad: float = positive(1e4, unit="rad", static=True, default=2.0 * math.pi)  # 2 pi: once a turn
+    quadratic_damping_Nms2: float = _num(-10.0, 10.0, unit="N·m·s²/rad²", static=True, default=0.0)  # c_2
+    friction_temperature_coefficient_per_K: float = _num(-1.0, 1.0, unit="1/K", static=True, default=0.0)  # alpha
+    temperature_rise_K: float = _num(-100.0, 200.0, unit="K", static=True, default=0.0)  # dT above T_ref
+    dahl_stiffness_Nm_rad: float = _num(0.0, 1e6, static=True, unit="N·m/rad", default=0.0)  # sigma; 0: Coulomb
+    friction_backlash_rad: float = _num(0.0, 1e4, static=True, unit="rad", default=0.0)  # 2 h: play before the friction
+    motor_lag_s: float = _num(0.0, 1.0, static=True, unit="s", default=0.0)  # tau; 0: no lag state
+
+
 class Gear(eqx.Module):
     """Planetary flywheel: ring fixed, carrier on the screw, N planets (MODEL.md §2.3)."""
 
@@ -209,6 +258,7 @@ class Smoothing(eqx.Module):
     mesh_force_width_N: float = positive()
     torque_limit_width_Nm: float = positive()
     stick_slip_width_Nm: float = positive(typical=(1e-5, 1.0), unit="N·m")  # reduced model's stick-slip screw friction
+    play_edge_fraction: float = positive(0.5, default=0.02)  # edge width of a friction backlash, per half play
 
 
 STIFF_MODES = ("reduced", "resolved")
@@ -254,6 +304,7 @@ class Params(eqx.Module):
     control: Control
     screw: Screw
     motor: Motor
+    effects: Effects
     gear: Gear
     road: Road
     smoothing: Smoothing

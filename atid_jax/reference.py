@@ -99,6 +99,7 @@ vmapped batch), for the comparison in ``benchmarks/smoothing_error.py``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -445,6 +446,10 @@ def integrate_hybrid(
 # --------------------------------------------------------------------------------------------
 
 
+# effect parameters that only shape an effect whose amplitude is 0 (the reference refuses the rest)
+_EFFECT_SHAPES = ("stribeck_speed_rad_s", "periodic_period_rad")
+
+
 def _f(x) -> float:
     return float(np.asarray(x))
 
@@ -460,6 +465,11 @@ class Suspension(HybridSystem):
     def __init__(self, model: str, p, road: RoadNP, audit: bool = False):
         if model not in ("sf", "pf"):
             raise ValueError(f"the exact reference covers models 'sf' and 'pf', not {model!r}")
+        extra = [f"effects.{f.name}" for f in dataclasses.fields(p.effects)
+                 if f.name not in _EFFECT_SHAPES and _f(getattr(p.effects, f.name)) != 0.0]
+        if extra:
+            raise ValueError(f"the exact reference covers MODEL.md's friction law only; {', '.join(extra)} "
+                             "must be 0")
         self.model = model
         self.road = road
         self.audit = bool(audit)

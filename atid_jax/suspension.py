@@ -23,6 +23,7 @@ State vector (flat, float64):
     linear    + [z, z']                 z = x_b - x_u (inerter stroke)
     sf        + [x_b, v_b, y, y']       y = screw rotation as axial travel (theta = G y)
     pf        + [x_b, v_b, y, y', p_1..p_N, p_1'..p_N']
+    + [T_e]   the delivered motor torque, with a motor lag (`effects.motor_lag_s` > 0)
     reduced   the same without v_b (the node velocity is algebraic)
 
 Conventions: displacements upward from static equilibrium, m; F_b = k (x_s - x_b) +
@@ -46,7 +47,15 @@ from jax import Array
 
 from . import elements as el
 from . import node as node_mod
-from .actuator import ball_screw, ball_screw_energy, internal_size, rotating_assembly, widths
+from .actuator import (
+    ball_screw,
+    ball_screw_energy,
+    delivered_torque,
+    has_motor_lag,
+    internal_size,
+    rotating_assembly,
+    widths,
+)
 from .params import Model, Params
 from .road import RoadSignal
 
@@ -171,7 +180,7 @@ def evaluate(
 
 def _node_terms(y: Array, u, p: Params):
     """Node quantities of the reduced state `y` at the contact argument u (`atid_jax.node`):
-    (R(u), F_b, a_s, T_e, F_d, d, v_b)."""
+    (R(u), F_b, a_s, (T_e, dT_e/dt or None), F_d, d, v_b)."""
     v, tid, sc = p.vehicle, p.tid, p.screw
     G = sc.transmission_rad_m
     x_s, v_s, x_u, v_u, x_b, yy, yd = (y[i] for i in range(7))
@@ -179,11 +188,12 @@ def _node_terms(y: Array, u, p: Params):
     v_b = v_u + yd + (u - sc.axial_stiffness_N_m * d) / sc.axial_damping_Ns_m
     f_b = el.spring_damper_force(x_s - x_b, v_s - v_b, tid.tuned_spring_N_m, tid.tuned_damping_Ns_m)
     a_s = (-v.spring_N_m * (x_s - x_u) - f_b) / v.sprung_mass_kg
-    t_e = el.motor_torque(-p.control.r_kg * a_s / G, G * yd, p.motor, p.smoothing.torque_limit_width_Nm)
+    # with a motor lag T_e is the state y[-1] (independent of u), else the limited command
+    t_e, t_e_rate = delivered_torque(y, -p.control.r_kg * a_s / G, G * yd, p, p.smoothing.torque_limit_width_Nm)
     f_d = el.clearance_force(d, (u - sc.axial_stiffness_N_m * d) / sc.axial_damping_Ns_m, sc.axial_stiffness_N_m,
                              sc.axial_damping_Ns_m, sc.clearance_m, p.smoothing.contact_force_width_N)
     f_node = G * t_e if p.motor.routing == "parallel" else 0.0
-    return f_b + f_node - f_d, f_b, a_s, t_e, f_d, d, v_b
+    return f_b + f_node - f_d, f_b, a_s, (t_e, t_e_rate), f_d, d, v_b
 
 
 def _contact_guess(y: Array, p: Params) -> Array:
@@ -205,6 +215,8 @@ def _contact_guess(y: Array, p: Params) -> Array:
 
     if p.motor.routing != "parallel":
         return root(fb_free, c_ratio)
+    if has_motor_lag(p):  # the delivered torque is a state: a constant force on the node
+        return root(fb_free + G * y[-1], c_ratio)
     rho = p.control.r_kg / v.sprung_mass_kg  # linear motor: F_A = rho (spring + F_b)
     u = root((1.0 + rho) * fb_free + rho * spring, (1.0 + rho) * c_ratio)
     if not mo.limits_enabled:
@@ -225,6 +237,8 @@ def _residual_rate(y: Array, dy: Array, a_s, v_b, d_rate, a_u, p: Params):
         a_s - a_u - ydd + sc.axial_stiffness_N_m * d_rate / sc.axial_damping_Ns_m)
     if p.motor.routing != "parallel":
         return fb_rate
+    if has_motor_lag(p):  # T_e is a state: its rate is its own
+        return fb_rate + G * dy[-1]
     r_cmd = p.control.r_kg / (v.sprung_mass_kg * G)  # command = r_cmd (K (x_s - x_u) + F_b)
     command = -p.control.r_kg * a_s / G
     _, torque_rate = jax.jvp(
@@ -247,11 +261,11 @@ def _evaluate_reduced(model: str, t, y: Array, p: Params, road: RoadSignal) -> t
     parallel = p.motor.routing == "parallel"
 
     def field(u):
-        r, f_b, a_s, t_e, f_d, d, v_b = _node_terms(y, u, p)
+        r, f_b, a_s, (t_e, t_e_rate), f_d, d, v_b = _node_terms(y, u, p)
         d_rate = (u - sc.axial_stiffness_N_m * d) / sc.axial_damping_Ns_m
         f_el = el.clearance_elastic_force(d, sc.axial_stiffness_N_m, sc.clearance_m, w.contact)
         act = rotating_assembly(model, f_d, (f_d - f_el) * d_rate, v_b - v_u, internal, t_e, p, w,
-                                p.model.stick_relaxation_s)
+                                p.model.stick_relaxation_s, torque_rate=t_e_rate)
         f_node = act.active_force_N if parallel else 0.0
         a_u = (spring + f_d - f_node - tire) / v.unsprung_mass_kg
         dy = jnp.concatenate([jnp.stack([v_s, a_s, v_u, a_u, v_b]), act.rate])

@@ -1,4 +1,4 @@
-"""``python -m optimise.run --config configs/optimise.toml [--out DIR] [--resume] [--mode pareto]``
+"""``python -m optimise.run --config configs/optimise.toml [--config OVERLAY] [--out DIR] [--resume] [--mode pareto]``
 
 Gradient-based design of the ATID actuator (see docs/optimisation.md): minimise the expected
 ride/handling cost over road seeds with optax, gradients from JAX through the diffrax solve,
@@ -45,7 +45,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Gradient-based design of the ATID actuator (lead, friction, clearance, r, ...) "
                     "under motor, suspension, flywheel and preload constraints.",
     )
-    p.add_argument("--config", default="configs/optimise.toml", help="optimisation config (TOML)")
+    p.add_argument("--config", action="append", default=None, metavar="FILE",
+                   help="optimisation config (TOML; default: configs/optimise.toml); repeat to overlay files, "
+                        "later ones overriding earlier ones key by key: model sections ([screw], [tid], ...) "
+                        "over the model config, optimiser tables over the settings")
     p.add_argument("--out", default=None, help="output folder (default: optimise.out of the config, "
                    "e.g. runs/optimise_quick; '_pareto' is appended in Pareto mode)")
     p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.npz")
@@ -152,6 +155,7 @@ def _describe(s: Settings, problem: Problem) -> dict:
                    "transient_s": s.params.solver.transient_s,
                    "validation_duration_s": s.validation_params.solver.duration_s},
         "config_file": s.path,
+        "config_files": list(s.files),  # the first file, then its overlays
         "config": s.raw,
         "params": as_dict(s.params),
         "digest": s.digest(),
@@ -353,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         with config_warnings_as_lines():
-            s = load_settings(args.config, _parse_overrides(args.overrides))
+            s = load_settings(args.config or ["configs/optimise.toml"], _parse_overrides(args.overrides))
         optimise(s, args.out, resume=args.resume, mode=args.mode, progress=not args.no_progress,
                  figures=not args.no_figures)
         return 0

@@ -1,4 +1,4 @@
-"""The optimisation config: one TOML file, validated into a frozen `Settings`.
+"""The optimisation config: one TOML file (and optional overlays), validated into a frozen `Settings`.
 
 Layout (see configs/optimise.toml for every key with its rationale)::
 
@@ -11,6 +11,10 @@ Layout (see configs/optimise.toml for every key with its rationale)::
     [optimiser]       optax method, learning rate and schedule, iterations, checkpoints
     [pareto]          weight vectors of the vectorised Pareto run
 
+Later files (``--config`` repeated) are overlays: any subset of the model sections, which
+override the model config after the first file's own, and of the optimiser's tables, merged key
+by key (`atid_jax.config.merge_overlay`), later files winning; ``--set`` applies last.
+
 Every error is a `ConfigError` naming the file, the key, the value and what was expected.
 """
 
@@ -22,10 +26,11 @@ import hashlib
 import json
 import math
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from atid_jax.config import check_field, from_dict, read_toml
+from atid_jax.config import check_field, from_dict, merge_overlay, read_toml
 from atid_jax.errors import ConfigError, ConfigWarning
 from atid_jax.params import SECTIONS, Params, rule_of
 from atid_jax.simulate import EXPLICIT_METHODS
@@ -168,8 +173,8 @@ class ParetoSpec:
 
 @dataclasses.dataclass(frozen=True)
 class Settings:
-    path: str
-    raw: dict  # the config file as read (for the result record)
+    path: str  # the first config file (the optimisation settings)
+    raw: dict  # the config as read: the first file, its overlays merged in, then --set (the result record)
     params: Params  # base model parameters (paper design + the file's model overrides)
     model: str
     engine: str  # "time" (diffrax Monte-Carlo) or "exact" (linear model, Lyapunov H2)
@@ -184,17 +189,41 @@ class Settings:
     seeds: tuple[int, ...]
     validation_seeds: tuple[int, ...]
     validation_params: Params  # as params, with the validation duration
+    overlays: tuple[str, ...] = ()  # the later config files, in order (merged into `raw`)
+
+    @property
+    def files(self) -> tuple[str, ...]:
+        """Every config file, the first then the overlays."""
+        return (self.path, *self.overlays)
 
     def digest(self) -> str:
-        """Hash of everything that determines the optimisation path (checked on --resume)."""
+        """Hash of everything that determines the optimisation path (checked on --resume): the
+        merged config, so a resumed run must have the same overlays (their content) as the first."""
         raw = copy.deepcopy(self.raw)
         raw.get("optimise", {}).pop("out", None)
         text = json.dumps(raw, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+class _Source(str):
+    """The config's name in messages (the files joined by " + "), with `origins`: "table.key"
+    -> the file that set it, where there are overlays (`merge_overlay`)."""
+
+    origins: dict[str, str]
+
+    def __new__(cls, text: str, origins: dict[str, str] | None = None):
+        self = super().__new__(cls, text)
+        self.origins = origins or {}
+        return self
+
+
+def _where(src: str, key: str) -> str:
+    """The file that set `key` ("table.key"), else `src`."""
+    return getattr(src, "origins", {}).get(key, src)
+
+
 def _fail(src: str, key: str, value: Any, expected: str) -> ConfigError:
-    return ConfigError(f"{src}: {key} = {value!r}: expected {expected}")
+    return ConfigError(f"{_where(src, key)}: {key} = {value!r}: expected {expected}")
 
 
 def _num(src, key, value, low=None, high=None, low_open=False, integer=False) -> float:
@@ -228,23 +257,29 @@ def _table(src, raw, key) -> dict:
 def _keys(src, table: dict, where: str, allowed) -> None:
     for k in table:
         if k not in allowed:
-            raise ConfigError(f"{src}: unknown key {where}.{k}; expected one of {', '.join(sorted(allowed))}")
+            raise ConfigError(
+                f"{_where(src, f'{where}.{k}')}: unknown key {where}.{k}; expected one of "
+                f"{', '.join(sorted(allowed))}"
+            )
 
 
-def _merge_model(src: str, base: dict, raw: dict) -> dict:
-    merged = copy.deepcopy(base)
+def _check_sections(src: str, raw: dict) -> None:
+    """Every table of `raw` is a model section or one of the optimiser's, and is a table."""
     for sec, table in raw.items():
-        if sec in _NON_MODEL:
-            continue
-        if sec not in SECTIONS:
+        if sec not in SECTIONS and sec not in _NON_MODEL:
             raise ConfigError(
                 f"{src}: unknown section [{sec}]; expected a model section "
                 f"({', '.join(SECTIONS)}) or one of {', '.join(sorted(_NON_MODEL))}"
             )
         if not isinstance(table, dict):
             raise _fail(src, f"[{sec}]", table, "a table")
-        merged.setdefault(sec, {}).update(table)
-    return merged
+
+
+def _merge_model(src: str, base: dict, raw: dict) -> dict:
+    """The base model config with the model sections of `raw` merged in key by key."""
+    _check_sections(src, raw)
+    model = {sec: table for sec, table in raw.items() if sec not in _NON_MODEL}
+    return merge_overlay(base, model, src)[0]
 
 
 def _variables(src: str, raw: dict, params: Params, model: str) -> tuple[Variable, ...]:
@@ -255,26 +290,27 @@ def _variables(src: str, raw: dict, params: Params, model: str) -> tuple[Variabl
         if not isinstance(spec, dict):
             raise _fail(src, where, spec, "a table { low, high, scale, init, enabled }")
         _keys(src, spec, where, {"low", "high", "scale", "init", "enabled"})
+        at = _where(src, where)  # the file that set this variable
         enabled = spec.get("enabled", True)
         if not isinstance(enabled, bool):
             raise _fail(src, where + ".enabled", enabled, "true or false")
         if name.count(".") != 1:
             raise ConfigError(
-                f"{src}: [design] key {name!r}: expected \"section.field\", e.g. \"screw.lead_m\""
+                f"{at}: [design] key {name!r}: expected \"section.field\", e.g. \"screw.lead_m\""
             )
-        sec, fld = check_field(*name.split("."), f"{src}: [design] {name!r}")
+        sec, fld = check_field(*name.split("."), f"{at}: [design] {name!r}")
         rule = rule_of(sec, fld)
         if _is_static(sec, fld):
-            raise ConfigError(f"{src}: [design] {name!r} is not a numeric (differentiable) parameter")
+            raise ConfigError(f"{at}: [design] {name!r} is not a numeric (differentiable) parameter")
         if not enabled:
             continue
         if name.startswith("gear.") and model != "pf":
             raise ConfigError(
-                f"{src}: design variable {name!r} has no effect in model {model!r} (only the planetary "
+                f"{at}: design variable {name!r} has no effect in model {model!r} (only the planetary "
                 f"flywheel 'pf' has a gear); set enabled = false or optimise.model = \"pf\""
             )
         if sec in ("screw",) and model == "linear" and fld != "lead_m":
-            raise ConfigError(f"{src}: design variable {name!r} has no effect in the linear model")
+            raise ConfigError(f"{at}: design variable {name!r} has no effect in the linear model")
         scale = spec.get("scale", "log")
         if scale not in ("log", "linear"):
             raise _fail(src, where + ".scale", scale, "'log' or 'linear'")
@@ -307,24 +343,50 @@ def _seeds(src, key, n, first) -> tuple[int, ...]:
     return tuple(range(first, first + n))
 
 
-def load_settings(path: str | Path, overrides: dict | None = None) -> Settings:
-    """Read and validate an optimisation config. `overrides`: {"table.key": value} (tests, CLI)."""
-    path = Path(path)
-    src = str(path)
-    raw = read_toml(path)
+def _read_overlaid(paths: list[Path]) -> tuple[dict, dict[str, str]]:
+    """The first file with each later one merged in (`merge_overlay`), and, where there are
+    overlays, the origins of every key (the first file's keys included)."""
+    raw = read_toml(paths[0])
+    if len(paths) == 1:
+        return raw, {}
+    _check_sections(str(paths[0]), raw)
+    raw, origins = merge_overlay({}, raw, str(paths[0]))
+    for overlay_path in paths[1:]:
+        overlay, src = read_toml(overlay_path), str(overlay_path)
+        _check_sections(src, overlay)
+        for sec, table in overlay.items():
+            if sec in SECTIONS:  # the optimiser's tables are checked key by key below (`_keys`)
+                for name in table:
+                    check_field(sec, name, src)
+        raw, origins = merge_overlay(raw, overlay, src, origins)
+    return raw, origins
+
+
+def load_settings(path: str | Path | Sequence[str | Path], overrides: dict | None = None) -> Settings:
+    """Read and validate an optimisation config: one file, or the settings file then overlays
+    (later files winning key by key). `overrides`: {"table.key": value} (tests, CLI), applied last."""
+    paths = [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
+    if not paths:
+        raise ConfigError("no optimisation config given")
+    path = paths[0]
+    raw, origins = _read_overlaid(paths)
     for key, value in (overrides or {}).items():
         parts = key.split(".")
         t = raw
         for p_ in parts[:-1]:
             t = t.setdefault(p_, {})
         t[parts[-1]] = value
+        for k in [k for k in origins if k == key or k.startswith(key + ".")]:
+            del origins[k]  # set by --set: messages name the config (as without overlays)
+    src = _Source(" + ".join(str(p) for p in paths), origins)
     opt = _table(src, raw, "optimise")
     _keys(src, opt, "optimise", _OPT_KEYS)
     base_name = opt.get("base", "paper.toml")
-    base_path = (path.parent / base_name) if not Path(base_name).is_absolute() else Path(base_name)
+    base_dir = Path(origins.get("optimise.base", path)).parent  # relative to the file that names it
+    base_path = (base_dir / base_name) if not Path(base_name).is_absolute() else Path(base_name)
     base = read_toml(base_path)
     merged = _merge_model(src, base, raw)
-    params = from_dict(merged, source=f"{src} (over {base_path})")
+    params = from_dict(merged, source=f"{src} (over {base_path})", origins=origins)
 
     model = opt.get("model", "sf")
     if model not in ("linear", "sf", "pf"):
@@ -351,7 +413,7 @@ def load_settings(path: str | Path, overrides: dict | None = None) -> Settings:
     vdur = _num(src, "optimise.validation_duration_s", vdur, params.solver.transient_s, low_open=True)
     vmerged = copy.deepcopy(merged)
     vmerged["solver"]["duration_s"] = vdur
-    vparams = from_dict(vmerged, source=f"{src} (validation)")
+    vparams = from_dict(vmerged, source=f"{src} (validation)", origins=origins)
 
     if engine == "time" and params.solver.method in EXPLICIT_METHODS and params.model.stiff_modes == "resolved":
         warnings.warn(ConfigWarning(
@@ -393,8 +455,8 @@ def load_settings(path: str | Path, overrides: dict | None = None) -> Settings:
         ), stacklevel=2)
     pareto = _pareto(src, _table(src, raw, "pareto"), optimiser)
     return Settings(
-        src, raw, params, model, engine, out, variables, weights, constraints, flywheel, preload,
-        optimiser, pareto, seeds, vseeds, vparams,
+        str(path), raw, params, model, engine, out, variables, weights, constraints, flywheel, preload,
+        optimiser, pareto, seeds, vseeds, vparams, tuple(str(p) for p in paths[1:]),
     )
 
 

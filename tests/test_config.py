@@ -78,7 +78,8 @@ def test_override_applies_and_bare_words_parse():
 
 def test_every_field_round_trips(paper):
     d = as_dict(paper)
-    assert set(d) == {"vehicle", "tid", "control", "screw", "motor", "gear", "road", "smoothing", "model", "solver"}
+    assert set(d) == {"vehicle", "tid", "control", "screw", "motor", "effects", "gear", "road", "smoothing", "model",
+                      "solver"}
     assert d["screw"]["lead_m"] == 0.01
 
 
@@ -99,3 +100,104 @@ def test_cli_errors_are_one_line_without_traceback(argv, fragment):
     assert fragment in proc.stderr
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip().count("\n") == 0
+
+
+# --------------------------------------------------------------------------- overlays (--config repeated)
+def _overlay(tmp_path, name: str, text: str):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_overlay_overrides_a_value_and_keeps_the_rest(tmp_path, paper):
+    over = _overlay(tmp_path, "cal.toml", "[screw]\nstatic_friction_Nm = 0.3\n[tid]\ninertance_kg = 400.0\n")
+    p = load_config([PAPER, over])
+    assert p.screw.static_friction_Nm == 0.3 and p.tid.inertance_kg == 400.0
+    d, ref = as_dict(p), as_dict(paper)
+    ref["screw"]["static_friction_Nm"], ref["tid"]["inertance_kg"] = 0.3, 400.0
+    assert d == ref
+    assert as_dict(load_config([PAPER])) == as_dict(paper)  # a one-file list is the file
+
+
+def test_three_files_last_wins_and_set_wins_over_all(tmp_path):
+    a = _overlay(tmp_path, "a.toml", "[screw]\nstatic_friction_Nm = 0.3\nlead_m = 0.012\n")
+    b = _overlay(tmp_path, "b.toml", "[screw]\nstatic_friction_Nm = 0.4\n")
+    p = load_config([PAPER, a, b])
+    assert p.screw.static_friction_Nm == 0.4 and p.screw.lead_m == 0.012
+    assert load_config([PAPER, a, b], ["screw.static_friction_Nm=0.5"]).screw.static_friction_Nm == 0.5
+
+
+def test_bad_value_in_an_overlay_names_the_overlay_and_the_key(tmp_path):
+    a = _overlay(tmp_path, "good.toml", "[tid]\ninertance_kg = 400.0\n")
+    b = _overlay(tmp_path, "bad.toml", "[screw]\nstatic_friction_Nm = -1.0\n")
+    with pytest.raises(ConfigError) as info:
+        load_config([PAPER, a, b])
+    msg = str(info.value)
+    assert msg.startswith(f"{b}: screw.static_friction_Nm = -1.0: expected"), msg
+    # a relation between fields names every file
+    with pytest.raises(ConfigError) as info:
+        load_config([PAPER, a, b], ["screw.static_friction_Nm=0.3", "solver.transient_s=30.0"])
+    assert str(info.value).startswith(f"{PAPER} + {a} + {b} (with --set): solver.transient_s"), str(info.value)
+
+
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("[screw]\nfriction = 0.3\n", "unknown key screw.friction"),
+        ("[chassis]\nmass_kg = 3.0\n", "unknown section 'chassis'"),
+        ("screw = 0.3\n", "[screw] must be a table"),
+    ],
+)
+def test_unknown_or_malformed_overlay_names_the_overlay(tmp_path, text, fragment):
+    over = _overlay(tmp_path, "over.toml", text)
+    with pytest.raises(ConfigError) as info:
+        load_config([PAPER, over])
+    assert str(info.value).startswith(f"{over}: ") and fragment in str(info.value), str(info.value)
+
+
+def test_merge_overlay_is_pure_and_records_origins():
+    from atid_jax.config import merge_overlay
+
+    base = {"screw": {"lead_m": 0.01, "clearance_m": 0.0}, "tid": {"inertance_kg": 385.0}}
+    merged, origins = merge_overlay(base, {"screw": {"lead_m": 0.012}, "road": {"speed_kmh": 50.0}}, "o.toml",
+                                    {"tid.inertance_kg": "b.toml"})
+    assert merged == {"screw": {"lead_m": 0.012, "clearance_m": 0.0}, "tid": {"inertance_kg": 385.0},
+                      "road": {"speed_kmh": 50.0}}
+    assert origins == {"tid.inertance_kg": "b.toml", "screw.lead_m": "o.toml", "road.speed_kmh": "o.toml"}
+    assert base["screw"]["lead_m"] == 0.01 and "road" not in base
+
+
+def test_a_section_whose_keys_all_have_defaults_may_be_omitted(paper):
+    from atid_jax.config import from_dict
+    from atid_jax.params import SECTIONS, field_names, rule_of
+
+    optional = [s for s in SECTIONS
+                if all(getattr(rule_of(s, n), "default", None) is not None for n in field_names(s))]
+    if not optional:
+        pytest.skip("no section has defaults for all its keys")
+    sec = optional[0]
+    raw = as_dict(paper)
+    raw = {s: {k: list(v) if isinstance(v, tuple) else v for k, v in t.items()} for s, t in raw.items() if s != sec}
+    p = from_dict(raw)
+    assert {n: getattr(getattr(p, sec), n) for n in field_names(sec)} == {
+        n: rule_of(sec, n).default for n in field_names(sec)}
+
+
+def test_cli_config_is_repeatable(tmp_path):
+    from atid_jax.cli import build_parser
+    from atid_jax.commands._common import params_from_args
+
+    parser = build_parser()
+    sub = parser._subparsers._group_actions[0].choices
+    for cmd in ("simulate", "sweep", "sensitivity", "report"):
+        assert "repeat to overlay files" in " ".join(sub[cmd].format_help().split()), cmd
+    over = _overlay(tmp_path, "o.toml", "[screw]\nstatic_friction_Nm = 0.3\n")
+    args = parser.parse_args(["simulate", "--config", str(PAPER), "--config", str(over)])
+    assert args.config == [str(PAPER), str(over)]
+    assert params_from_args(args).screw.static_friction_Nm == 0.3
+    assert parser.parse_args(["simulate"]).config is None
+    from atid_jax.commands.report import Settings, _command
+
+    rep = parser.parse_args(["report", "--out", str(tmp_path), "--config", str(PAPER), "--config", str(over)])
+    assert Settings(rep).config == [str(PAPER), str(over)]  # recorded in report_results.json
+    assert f"--config {PAPER} --config {over}" in _command(rep)

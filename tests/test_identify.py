@@ -17,10 +17,10 @@ from atid_jax.identify.effects import EFFECTS
 from atid_jax.identify.settings import ALL_EFFECTS
 
 
-def _run(tmp_path_factory, name, actuator="drive", effects=None, seed=1, **kw):
+def _run(tmp_path_factory, name, actuator="drive", effects=None, seed=1, settings=None, **kw):
     folder = tmp_path_factory.mktemp(name)
     synth.make_dataset(folder, actuator=actuator, effects=effects or {}, seed=seed, **kw)
-    return identify(load_dataset(folder), Settings())
+    return identify(load_dataset(folder), settings or Settings())
 
 
 @pytest.fixture(scope="module")
@@ -111,8 +111,21 @@ def test_library_canonical_names():
         assert e.params and all(p.unit for p in e.params)
 
 
+@pytest.mark.parametrize("effect, parameter, rel", [("dahl_friction", "dahl_stiffness_N_m", 0.15),
+                                                    ("friction_backlash", "friction_backlash_m", 0.05)])
+def test_an_opt_in_element_with_a_state_is_found_when_searched(tmp_path_factory, effect, parameter, rel):
+    """The two candidates with a state along the record (pre-sliding, the play operator): found
+    first when searched, their parameter recovered."""
+    res = _run(tmp_path_factory, effect, effects={effect: None}, seed=1, duration_s=4.0,
+               settings=Settings(candidates=ALL_EFFECTS))
+    assert res.added and res.added[0]["name"] == effect
+    assert res.added[0]["parameters"][parameter] == pytest.approx(synth.DEFAULT_EFFECTS[effect][parameter], rel=rel)
+    assert res.final.nrmse_val <= 0.5 * res.declared.nrmse_val
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("effect", [e for e in ALL_EFFECTS if e != "offset"])
+@pytest.mark.parametrize("effect", [e for e in ALL_EFFECTS if e not in ("offset", "dahl_friction",
+                                                                         "friction_backlash")])
 def test_each_effect_found_first_drive(tmp_path_factory, effect):
     res = _run(
         tmp_path_factory,

@@ -34,8 +34,9 @@ LINEAR_CONSTRAINTS = ["motor_peak_torque", "motor_rms_torque", "motor_speed", "m
                       "working_space", "tire_load", "flywheel_realisable", "flywheel_mass", "linear_damping"]
 
 
-def linear_settings(tmp_path: Path, **over):
-    """The quick config on the exact linear engine (fast), with `over` overrides."""
+def linear_settings(tmp_path: Path, overlays=(), **over):
+    """The quick config (then `overlays`, config files) on the exact linear engine (fast), with
+    `over` overrides."""
     ov = {
         "optimise.base": str(REPO / "configs" / "paper.toml"),
         "optimise.model": "linear",
@@ -49,7 +50,7 @@ def linear_settings(tmp_path: Path, **over):
         "pareto.iterations": 8,
     }
     ov.update(over)
-    return load_settings(QUICK, ov)
+    return load_settings([QUICK, *overlays] if overlays else QUICK, ov)
 
 
 @pytest.fixture(scope="module")
@@ -94,6 +95,51 @@ def test_config_errors_name_the_key(tmp_path, over, match):
     base.update(over)
     with pytest.raises(ConfigError, match=match):
         load_settings(QUICK, base)
+
+
+def test_overlays_change_the_model_and_the_optimiser_settings(tmp_path):
+    a = tmp_path / "a.toml"
+    a.write_text("[screw]\nstatic_friction_Nm = 0.3\n[optimiser]\niterations = 3\n"
+                 "[design.\"screw.lead_m\"]\nhigh = 0.015\n")
+    b = tmp_path / "b.toml"
+    b.write_text("[optimiser]\niterations = 4\n[solver]\nrtol = 1e-8\n")
+    plain = load_settings(QUICK, {"optimise.out": str(tmp_path)})
+    s = load_settings([QUICK, a, b], {"optimise.out": str(tmp_path)})
+    assert s.params.screw.static_friction_Nm == 0.3 and plain.params.screw.static_friction_Nm != 0.3
+    assert s.validation_params.screw.static_friction_Nm == 0.3
+    assert s.params.solver.rtol == 1e-8  # b over the first file's own [solver]
+    assert s.params.solver.duration_s == plain.params.solver.duration_s  # the first file's, kept
+    assert s.optimiser.iterations == 4 and s.optimiser.learning_rate == plain.optimiser.learning_rate
+    lead = {v.name: v for v in s.variables}["screw.lead_m"]
+    assert (lead.low, lead.high) == (0.004, 0.015)  # merged key by key into the design variable
+    assert s.files == (str(QUICK), str(a), str(b))
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("[optimiser]\niterations = 0\n", "optimiser.iterations = 0"),
+        ("[optimiser]\nbogus = 1\n", "unknown key optimiser.bogus"),
+        ("[screw]\nfriction = 0.3\n", "unknown key screw.friction"),
+        ("[screw]\nstatic_friction_Nm = -1.0\n", "screw.static_friction_Nm = -1.0"),
+        ("[chassis]\nmass = 1.0\n", "unknown section [chassis]"),
+        ('[design."screw.lead_m"]\nscale = "cubic"\n', 'design.screw.lead_m.scale = \'cubic\''),
+    ],
+)
+def test_overlay_errors_name_the_overlay(tmp_path, text, match):
+    over = tmp_path / "over.toml"
+    over.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_settings([QUICK, over], {"optimise.out": str(tmp_path)})
+    assert str(info.value).startswith(f"{over}: ") and match in str(info.value), str(info.value)
+
+
+def test_optimiser_cli_config_is_repeatable():
+    from optimise.run import build_parser
+
+    p = build_parser()
+    assert p.parse_args(["--config", "a.toml", "--config", "b.toml"]).config == ["a.toml", "b.toml"]
+    assert "repeat to overlay files" in " ".join(p.format_help().split())
 
 
 def test_an_explicit_solver_for_gradients_is_warned_about(tmp_path):
@@ -255,6 +301,21 @@ def test_resume_refuses_another_config(lin, tmp_path):
     with pytest.raises(Interrupted):
         optimise(s, tmp_path, progress=False, figures=False, stop_after=2, log=lambda m: None, problem=pb)
     s2 = linear_settings(tmp_path, **{"objective.body_acc": 0.9})
+    with pytest.raises(ConfigError, match="different config"):
+        optimise(s2, tmp_path, resume=True, progress=False, figures=False, log=lambda m: None)
+
+
+def test_resume_refuses_other_overlays(lin, tmp_path):
+    s, pb = lin
+    with pytest.raises(Interrupted):
+        optimise(s, tmp_path, progress=False, figures=False, stop_after=2, log=lambda m: None, problem=pb)
+    over = tmp_path / "over.toml"
+    over.write_text("[vehicle]\nsprung_mass_kg = 240.0\n")
+    same = tmp_path / "same.toml"
+    same.write_text("[vehicle]\nsprung_mass_kg = 240.0\n")
+    s2 = linear_settings(tmp_path, overlays=[over])
+    assert s2.overlays == (str(over),) and s2.files == (str(QUICK), str(over))
+    assert s2.digest() != s.digest() and s2.digest() == linear_settings(tmp_path, overlays=[same]).digest()
     with pytest.raises(ConfigError, match="different config"):
         optimise(s2, tmp_path, resume=True, progress=False, figures=False, log=lambda m: None)
 

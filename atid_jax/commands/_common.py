@@ -8,7 +8,7 @@ import logging
 import sys
 import warnings
 
-from ..config import check_value, default_config_path, load_config
+from ..config import check_value, config_paths, load_config
 from ..errors import ConfigError, ConfigWarning, SolverError
 from ..params import Params
 from ..suspension import MODELS
@@ -35,7 +35,12 @@ def one_line_errors(p: argparse.ArgumentParser) -> None:
 
 def add_config_args(p: argparse.ArgumentParser) -> None:
     one_line_errors(p)
-    p.add_argument("--config", default=None, help="TOML config (default: configs/paper.toml)")
+    p.add_argument(
+        "--config", action="append", default=None, metavar="FILE",
+        help="TOML config; repeat to overlay files, later ones overriding earlier ones key by key "
+             "(default: configs/paper.toml); the first file is the base config, which holds every "
+             "required key, each later one any subset of sections and keys",
+    )
     p.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="SECTION.NAME=VALUE",
         help="override one config value, e.g. --set screw.lead_m=0.012 (repeatable)",
@@ -79,9 +84,8 @@ def params_from_args(args: argparse.Namespace) -> Params:
             except ConfigError as exc:
                 raise ConfigError(f"{exc} (the flag sets {sec}.{name})") from None
             overrides.append(f"{sec}.{name}={value!r}")
-    path = args.config if args.config is not None else default_config_path()
     with config_warnings_as_lines():
-        return load_config(path, overrides)
+        return load_config(config_paths(args.config), overrides)
 
 
 @contextlib.contextmanager

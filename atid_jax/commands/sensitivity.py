@@ -74,6 +74,8 @@ _FIXED_SECTIONS = {
     "road": "it defines the road realisations, which are held fixed (common random numbers; compare "
     "roads with --set instead)",
     "solver": "its fields are static settings of the compiled program",
+    "effects": "its fields are static (each value compiles its own program; compare values with --set "
+    "or --config overlays instead)",
 }
 
 
@@ -389,7 +391,7 @@ def sensitivity(
 def _params_with_flags(args: argparse.Namespace) -> Params:
     """`params_from_args`, plus --transient; with --duration (and no explicit transient) the
     config's transient is capped at a quarter of the run, so that a short run is valid."""
-    from ..config import check_value, default_config_path, parse_override, read_toml
+    from ..config import check_value, parse_override, read_configs
 
     overrides = list(args.overrides)
     if args.transient is not None:
@@ -400,8 +402,7 @@ def _params_with_flags(args: argparse.Namespace) -> Params:
         and args.duration > 0
         and not any(parse_override(o)[:2] == ("solver", "transient_s") for o in overrides)
     ):
-        path = args.config if args.config is not None else default_config_path()
-        transient = read_toml(path).get("solver", {}).get("transient_s")
+        transient = read_configs(args.config)[0].get("solver", {}).get("transient_s")
         if isinstance(transient, (int, float)) and transient > args.duration / 4:
             overrides.append(f"solver.transient_s={args.duration / 4!r}")
     return params_from_args(argparse.Namespace(**{**vars(args), "overrides": overrides}))

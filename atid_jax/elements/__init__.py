@@ -4,9 +4,25 @@ A system (`atid_jax.models`) is an assembly of these; each element is tested on 
 """
 
 from .contact import clearance_elastic_force, clearance_force, clearance_potential
-from .friction import coulomb_viscous_torque, stick_slip_force
+from .friction import (
+    asymmetric_friction,
+    coulomb_viscous_torque,
+    dahl_rate,
+    dahl_step,
+    load_dependent_friction,
+    load_magnitude,
+    play_drag_rate,
+    play_engagement,
+    play_step,
+    quadratic_damping,
+    stick_slip_force,
+    stribeck_excess,
+    stribeck_friction,
+    temperature_drift,
+)
 from .inerter import inerter_force
-from .motor import motor_torque, torque_limit
+from .motor import lagged_torque_rate, motor_torque, torque_limit
+from .periodic import position_periodic_force
 from .planetary import (
     PlanetaryGeometry,
     mesh_elastic_force,
@@ -22,6 +38,20 @@ __all__ = [
     "clearance_elastic_force",
     "coulomb_viscous_torque",
     "stick_slip_force",
+    "dahl_rate",
+    "dahl_step",
+    "play_step",
+    "play_engagement",
+    "play_drag_rate",
+    "asymmetric_friction",
+    "stribeck_excess",
+    "stribeck_friction",
+    "load_magnitude",
+    "load_dependent_friction",
+    "quadratic_damping",
+    "temperature_drift",
+    "position_periodic_force",
+    "lagged_torque_rate",
     "inerter_force",
     "motor_torque",
     "torque_limit",

@@ -38,3 +38,9 @@ def motor_torque(
         lim = motor.peak_torque_Nm * w_r / jnp.maximum(w_r, jnp.abs(speed_rad_s))
         return smooth.clip_exact(command_Nm, lim)
     return smooth.clip(command_Nm, torque_limit(speed_rad_s, motor, width_Nm), width_Nm)
+
+
+def lagged_torque_rate(delivered_Nm: ArrayLike, target_Nm: ArrayLike, lag_s: ArrayLike) -> Array:
+    """dT/dt = (T_target - T) / tau: the delivered torque follows the (limited) command through a
+    first-order lag 1 / (1 + tau s), a closed current loop's response (tau > 0)."""
+    return (jnp.asarray(target_Nm) - delivered_Nm) / lag_s

@@ -5,6 +5,7 @@ Modules (one concept each):
 
     io          dataset reading and validation (manifest.toml + CSV records)
     emps, brfd  adapters for the real datasets of ../shared/data/real
+    emps_protocol  EMPS on the benchmark's own protocol: forward simulation, position and force errors
     preprocess  smoothing filter and derivatives (the well-posed rigid-contact formulation)
     drive       the declared bench models (drive, sf, pf) built from atid_jax.elements
     effects     the library of candidate physical effects
@@ -12,8 +13,11 @@ Modules (one concept each):
     fit         Levenberg-Marquardt least squares through the JAX model (optimistix)
     residual    noise floor, spectra, state dependence, unnamed sparse correction
     loop        the fit -> trace -> add -> refit loop
+    band        the analysis band the data supports (force noise floor, encoder, sampling rate)
+    fullband    refinement of the final model with the bench simulator over that band
+    calibrate   the result as a quarter-car config overlay (calibrated.toml) and its road impact
     report      report.json, figures and the stdout summary
-    synth       synthetic datasets with undeclared effects (tests, notebook)
+    synth       synthetic datasets with undeclared effects, or recorded from the quarter car's actuator
     command     ``python -m atid_jax identify``
 
 See docs/identification.md.

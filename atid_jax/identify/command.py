@@ -2,7 +2,8 @@
 
 Reads the dataset (manifest folder, or the EMPS / BRFD folders of ../shared/data/real), fits
 the declared model, traces the held-out residual to the library effects, adds those that
-explain it, and writes DIR/report.json (atomically) and four PNG figures; a summary goes to
+explain it, and writes DIR/report.json (atomically), DIR/calibrated.toml (the identified actuator
+as a config overlay, `atid_jax.identify.calibrate`) and four PNG figures; a summary goes to
 stdout (``--json``: the report itself). Bad input raises `DatasetError` / `ConfigError`, which
 the CLI prints as one line with exit code 2.
 """
@@ -10,6 +11,7 @@ the CLI prints as one line with exit code 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -52,6 +54,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .calibrate import calibrated_entries, declared_and_calibrated, road_impact, write_calibrated
     from .io import load_dataset
     from .loop import identify
     from .report import summary, write_report
@@ -64,10 +67,27 @@ def run(args: argparse.Namespace) -> int:
     dataset = load_dataset(args.dataset)
     log = None if args.quiet or args.json else (lambda msg: print(msg, file=sys.stderr, flush=True))
     result = identify(dataset, settings, log=log)
-    report = write_report(result, out, figures=not args.no_figures)
+    entries = calibrated_entries(result)
+    extra = {"calibrated_overlay": [dataclasses.asdict(x) for x in entries]}
+    if settings.road_impact and dataset.actuator in ("sf", "pf"):
+        if log:
+            log(f"road impact: quarter car, declared vs calibrated actuator, {settings.road_impact_seeds} roads")
+        declared, calibrated = declared_and_calibrated(
+            result, entries, settings.road_impact_duration_s, settings.road_impact_seeds)
+        extra["road_impact"] = road_impact(dataset.actuator, declared, calibrated, settings.road_impact_seeds)
+    if dataset.adapter == "emps":  # the benchmark's own protocol: simulate position and force forward
+        from .emps_protocol import protocol_errors, summary_line
+
+        extra["emps_protocol"] = protocol_errors(result)
+    out.mkdir(parents=True, exist_ok=True)
+    calibrated_path = write_calibrated(result, out, entries)
+    report = write_report(result, out, figures=not args.no_figures, extra=extra)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
         print(summary(report))
+        if "emps_protocol" in extra:
+            print(summary_line(extra["emps_protocol"]))
         print(f"report: {out / 'report.json'}")
+        print(f"calibrated actuator (a --config overlay): {calibrated_path}")
     return 0

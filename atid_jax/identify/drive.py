@@ -45,6 +45,7 @@ __all__ = [
     "check_known_parameters",
     "bench_forces",
     "axial_equivalents",
+    "coulomb_force_N",
     "DRIVE_PARAMETERS",
 ]
 
@@ -227,14 +228,25 @@ def bench_forces(spec: BenchSpec, base, v, a, width_m_s):
     return inertial, friction, jnp.zeros_like(v)
 
 
+def coulomb_force_N(spec: BenchSpec, base):
+    """The declared model's axial Coulomb friction force F_c (N, load side): F_c (drive), G T_c
+    (sf), G T_c + N (Z2/Z1) G T_fp (pf)."""
+    if spec.actuator == "drive":
+        return base[1]
+    G = spec.transmission_rad_m
+    fc = G * base[1]
+    if spec.actuator == "pf":
+        fc = fc + spec.gear_factor * G * spec.gear_coulomb_Nm
+    return fc
+
+
 def axial_equivalents(spec: BenchSpec, base) -> dict[str, float]:
     """Load-side axial equivalents of the declared part: inertance (kg), Coulomb (N), viscous (N s/m)."""
     base = [float(x) for x in base]
     if spec.actuator == "drive":
         return {"inertance_kg": base[0], "coulomb_friction_N": base[1], "viscous_friction_Ns_m": base[2]}
     G = spec.transmission_rad_m
-    fc, cv = G * base[1], G**2 * base[2]
+    fc, cv = coulomb_force_N(spec, base), G**2 * base[2]
     if spec.actuator == "pf":
-        fc += spec.gear_factor * G * spec.gear_coulomb_Nm
         cv += spec.gear_factor * spec.gear_ratio * G**2 * spec.gear_viscous_Nms
     return {"inertance_kg": base[0], "coulomb_friction_N": fc, "viscous_friction_Ns_m": cv}

@@ -12,13 +12,19 @@ start as its proxy).
 - ``asymmetric_friction``: dF_c s^2 + dc_v v s, i.e. F_c+- = F_c +- dF_c, c_v+- = c_v +- dc_v
   [coulomb_asymmetry_N, viscous_asymmetry_Ns_m]
 - ``stribeck_friction``: dF_s exp(-(v / v_s)^2) s  [stribeck_force_N, stribeck_velocity_m_s]
-- ``load_dependent_friction``: mu sqrt(F_in^2 + w_F^2) s  [load_friction_coefficient]
+- ``load_dependent_friction``: mu sqrt(F_tr^2 + w_F^2) s, F_tr = F_in + F_fr  [load_friction_coefficient]
 - ``position_periodic``: A cos(2 pi z / lam) + B sin(2 pi z / lam)  [periodic_cos_N, periodic_sin_N, period_m]
 - ``quadratic_damping``: c_2 v |v|  [quadratic_damping_Ns2_m2]
 - ``series_compliance``: F <- H(s) F, H = (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2)
   [compliance_frequency_Hz, compliance_damping_ratio]
 - ``motor_lag``: F <- F + tau dF/dt (recorded force = (1 + tau s) F)  [lag_time_s]
 - ``temperature_drift``: alpha (T - T_ref) F_fr  [drift_coefficient_per_unit]
+- ``dahl_friction``: F - F_c s, with the pre-sliding state F' = sigma z' (1 - F sgn(z') / F_c)
+  integrated along the record (`elements.dahl_step`, exact per monotone sample step)
+  [dahl_stiffness_N_m]
+- ``friction_backlash``: F_c s (e - 1), e the share of each sample step in which the play
+  operator z_f = clip(z_f, z - g/2, z + g/2) (`elements.play_step`) moved: a dead-zone of total
+  width g in series with the Coulomb friction  [friction_backlash_m]
 
 `series_compliance` is a spring k and damper c between the measured terminal and the inertance
 m_eq with its friction (evaluated at the measured speed, first order in the deflection): the
@@ -44,6 +50,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import elements as el
+
 __all__ = ["States", "ParamSpec", "Effect", "EFFECTS", "effect", "compliance_gain", "period_scan"]
 
 
@@ -55,11 +63,12 @@ class States(NamedTuple):
     a: jax.Array  # acceleration, m/s^2
     t: jax.Array  # time since the record start, s
     temp: jax.Array  # temperature (deg C) or its proxy (time, s), minus the reference
-    s: jax.Array  # tanh(v / w)
+    width_m_s: jax.Array  # tanh width w of sgn(v), m/s
     inertial: jax.Array  # m_eq a, N
     friction: jax.Array  # declared friction force, N
     force_width_N: jax.Array  # smoothing width of |F_in|
     dt: jax.Array  # sampling step, s
+    coulomb_N: jax.Array  # declared Coulomb friction force F_c (axial, load side)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -122,33 +131,68 @@ def period_scan(residuals, positions, weights, lam_min: float, lam_max: float, n
 # --- the elements ---------------------------------------------------------------------------
 
 
+# Each force law is an element of `atid_jax.elements` (one source, shared with the quarter-car
+# actuator, `params.Effects`), called here in axial units on the measured trajectory.
+
+
 def _offset(p, st):
     return p[0] * jnp.ones_like(st.v)
 
 
 def _asymmetric(p, st):
-    return p[0] * st.s * st.s + p[1] * st.v * st.s
+    return el.asymmetric_friction(st.v, p[0], p[1], st.width_m_s)
 
 
 def _stribeck(p, st):
-    return p[0] * jnp.exp(-((st.v / p[1]) ** 2)) * st.s
+    return el.stribeck_friction(st.v, p[0], p[1], st.width_m_s)
 
 
 def _load_dependent(p, st):
-    return p[0] * jnp.sqrt(st.inertial**2 + st.force_width_N**2) * st.s
+    # the load the screw transmits: the rotor's inertial force and its declared friction (the
+    # contact force F_d of the quarter car's actuator, to first order in mu)
+    return el.load_dependent_friction(st.v, st.inertial + st.friction, p[0], st.force_width_N, st.width_m_s)
 
 
 def _periodic(p, st):
-    ph = 2 * jnp.pi * st.z / p[2]
-    return p[0] * jnp.cos(ph) + p[1] * jnp.sin(ph)
+    return el.position_periodic_force(st.z, p[0], p[1], p[2])
 
 
 def _quadratic(p, st):
-    return p[0] * st.v * st.v * st.s
+    return el.quadratic_damping(st.v, p[0], st.width_m_s)
+
+
+def _dahl(p, st):
+    # the state F along the record, sample by sample (exact for monotone steps), in place of
+    # the declared F_c sgn_w(v)
+    s0 = jnp.tanh(st.v[0] / st.width_m_s)
+
+    def step(f, dz):
+        f = el.dahl_step(f, dz, p[0], st.coulomb_N)
+        return f, f
+
+    _, f = jax.lax.scan(step, st.coulomb_N * s0, jnp.diff(st.z))
+    f = jnp.concatenate([(st.coulomb_N * s0)[None], f])
+    return f - st.coulomb_N * jnp.tanh(st.v / st.width_m_s)
+
+
+def _backlash(p, st):
+    # the friction element behind a play of total width p[0], by the exact play operator along
+    # the record; the Coulomb force acts in the share of each step in which it was dragged
+    half = 0.5 * p[0]
+
+    def step(xf, z):
+        xf = el.play_step(xf, z, half)
+        return xf, xf
+
+    _, xf = jax.lax.scan(step, st.z[0], st.z[1:])
+    dz, dxf = jnp.diff(st.z), jnp.diff(jnp.concatenate([st.z[:1], xf]))
+    dragged = jnp.abs(dxf) / jnp.sqrt(dz * dz + 1e-30)
+    dragged = jnp.concatenate([dragged[:1], dragged])
+    return st.coulomb_N * jnp.tanh(st.v / st.width_m_s) * (dragged - 1.0)
 
 
 def _drift(p, st):
-    return p[0] * st.temp * st.friction
+    return el.temperature_drift(st.friction, p[0], st.temp)
 
 
 def _series(p, jw):
@@ -234,7 +278,7 @@ _register(
     Effect(
         "load_dependent_friction",
         "friction growing with the axial load the screw transmits (ball-contact normal force)",
-        "mu |m_eq a| sgn(v)",
+        "mu |m_eq a + F_fr| sgn(v)",
         (_P("load_friction_coefficient", "1", False, "friction force per newton of transmitted load"),),
         ("transmitted_force", "velocity"),
         "additive",
@@ -336,6 +380,40 @@ _register(
         _drift,
         starts=lambda st: [{"drift_coefficient_per_unit": 0.0}],
         scales=lambda st: {"drift_coefficient_per_unit": 0.1 / max(st["temperature_span"], 1e-9)},
+    )
+)
+
+
+_register(
+    Effect(
+        "dahl_friction",
+        "pre-sliding friction (Dahl): after a reversal the friction builds up over a small "
+        "displacement, at a stiffness sigma, instead of switching at once",
+        "F' = sigma z' (1 - F sgn(z') / F_c) in place of F_c sgn(z')",
+        (_P("dahl_stiffness_N_m", "N/m", True, "pre-sliding stiffness sigma (F_c / sigma: the pre-sliding distance)"),),
+        ("position", "velocity"),
+        "additive",
+        _dahl,
+        starts=lambda st: [
+            {"dahl_stiffness_N_m": st["force_rms_N"] / (f * st["position_span_m"])} for f in (3e-3, 3e-2)
+        ],
+        scales=lambda st: {"dahl_stiffness_N_m": st["force_rms_N"] / (1e-2 * st["position_span_m"])},
+    )
+)
+
+
+_register(
+    Effect(
+        "friction_backlash",
+        "a free play (backlash) in series with the Coulomb friction: after each reversal the "
+        "body moves the play free of friction before it drags the friction element again",
+        "F_c sgn(z') -> F_c sgn(z') [z_f moving], z_f = play(z; g / 2)",
+        (_P("friction_backlash_m", "m", True, "total free play g on the displacement side of the friction"),),
+        ("position", "velocity"),
+        "additive",
+        _backlash,
+        starts=lambda st: [{"friction_backlash_m": f * st["position_span_m"]} for f in (0.01, 0.1)],
+        scales=lambda st: {"friction_backlash_m": 0.05 * st["position_span_m"]},
     )
 )
 

@@ -13,17 +13,28 @@
    residual power; then go to 2. When no named effect qualifies but the residual is above the
    floor, an unnamed sparse-basis correction of the internal states is tried
    (`residual.flexible_correction`) and reported as such.
+4. For an sf or pf bench (``settings.fullband_refine``), the final model is refined with the
+   bench simulator over the full band (`fullband.refine`: compliant contact, rotor, the added
+   effects; Levenberg-Marquardt through the ODE solve), stored in `IdentifyResult.fullband`.
+
+The band: ``settings.cutoff_Hz`` (default 50 Hz) for every fit, in-band number and the ranking;
+``cutoff_Hz = 0`` chooses it from the data (`band.select_band`: the displacement low-passed at
+its motion band, the force at the analysis band up to its noise floor), so that candidates are
+ranked and accepted on that band and effects above 50 Hz (the contact's resonance) are found.
+The refinement always scores on the data's band.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import DatasetError
 from . import residual as rs
+from .band import Band, select_band
 from .drive import BenchSpec, bench_spec
 from .effects import EFFECTS, period_scan
 from .fit import evaluate, fit
@@ -31,6 +42,9 @@ from .io import Dataset
 from .model import Consts, Layout, make_layout, to_arrays
 from .preprocess import Features, effective_cutoff_Hz, filter_gain, pad_length, preprocess
 from .settings import Settings
+
+if TYPE_CHECKING:
+    from .fullband import FullBandResult
 
 __all__ = ["Stage", "Candidate", "IdentifyResult", "identify", "prepare", "Problem"]
 
@@ -87,6 +101,7 @@ class Problem:
     force_rms_N: float
     n_eff_val: float
     uses_temperature: bool
+    band: Band | None = None  # the band chosen from the data (settings.cutoff_Hz = 0)
 
     def states(self, feats: list[Features], preds: list[np.ndarray]) -> list[dict]:
         G = self.spec.transmission_rad_m if self.spec.lead_m else None
@@ -104,6 +119,9 @@ class IdentifyResult:
     noise_after: dict
     dependence_before: dict
     dependence_after: dict
+    # the full-band refinement with the bench simulator (sf, pf; None when not run):
+    # `fullband.refined` holds the refined config values ("section.key" -> value)
+    fullband: FullBandResult | None = None
 
     @property
     def declared(self) -> Stage:
@@ -120,11 +138,12 @@ def _wmean(xs, ws):
 
 def prepare(dataset: Dataset, settings: Settings) -> Problem:
     """Preprocess the records and set up the layout, scales and the linear-LS start."""
-    feats = [preprocess(r, settings) for r in dataset.records]
+    band = select_band(dataset.records, settings.trim_s) if settings.cutoff_Hz == 0 else None
+    feats = [preprocess(r, settings, band) for r in dataset.records]
     ff = [f for f in feats if f.role == "fit"]
     fv = [f for f in feats if f.role == "validate"]
     dt = ff[0].dt_s  # after decimation
-    fc = effective_cutoff_Hz(settings, dataset.records[0].dt_s)
+    fc = effective_cutoff_Hz(settings, dataset.records[0].dt_s, band)
     ws = [f.weight for f in ff]
     f_rms = math.sqrt(_wmean([f.force_N**2 for f in ff], ws))
     v_rms = math.sqrt(_wmean([f.v_m_s**2 for f in ff], ws))
@@ -191,6 +210,7 @@ def prepare(dataset: Dataset, settings: Settings) -> Problem:
         f_rms,
         rs.n_effective([f.weight for f in fv], dt, fc),
         uses_temp,
+        band,
     )
 
 
@@ -248,16 +268,19 @@ def _score(pb: Problem, theta, on, label, effects, rss_fit, flexible=None) -> St
     return _stage(pb, theta, label, effects, rss_fit, pred_fit, pred_val, raw_fit, raw_val, flexible)
 
 
-def _stage(pb, theta, label, effects, rss_fit, pred_fit, pred_val, raw_fit, raw_val, flexible=None) -> Stage:
-    def nrmse(feats, preds, raw=True):
-        num = den = 0.0
-        for f, p in zip(feats, preds, strict=True):
-            m = f.weight > 0
-            y = f.force_raw_N if raw else f.force_N
-            num += float(np.sum((y[m] - p[m]) ** 2))
-            den += float(np.sum(y[m] ** 2))
-        return math.sqrt(num / den)
+def nrmse(feats, preds, raw: bool = True) -> float:
+    """RMS(F - F_model) / RMS(F) over records (trimmed edges excluded): F as recorded (`raw`)
+    or parallel-filtered (in band)."""
+    num = den = 0.0
+    for f, p in zip(feats, preds, strict=True):
+        m = f.weight > 0
+        y = f.force_raw_N if raw else f.force_N
+        num += float(np.sum((y[m] - p[m]) ** 2))
+        den += float(np.sum(y[m] ** 2))
+    return math.sqrt(num / den)
 
+
+def _stage(pb, theta, label, effects, rss_fit, pred_fit, pred_val, raw_fit, raw_val, flexible=None) -> Stage:
     rss_val = float(
         sum(np.sum(f.weight * (f.force_N - p) ** 2) for f, p in zip(pb.feats_val, pred_val, strict=True))
     )
@@ -452,7 +475,7 @@ def identify(dataset: Dataset, settings: Settings | None = None, log=None) -> Id
             )
             stage = new
             stages.append(stage)
-    return IdentifyResult(
+    result = IdentifyResult(
         pb,
         stages,
         rounds,
@@ -463,6 +486,22 @@ def identify(dataset: Dataset, settings: Settings | None = None, log=None) -> Id
         dep_before,
         dependence_of(pb, stage),
     )
+    if settings.fullband_refine and pb.spec.actuator in ("sf", "pf"):
+        result.fullband = _refine(result, say)
+    return result
+
+
+def _refine(result: IdentifyResult, say) -> FullBandResult:
+    """The full-band stage; anything that stops it is reported in its status, never raised, so
+    the inverse-model result stands on its own."""
+    from .fullband import FullBandResult, refine
+
+    try:
+        return refine(result, log=say)
+    except Exception as exc:  # noqa: BLE001 - an optional stage: its failure is its status
+        msg = f"the full-band refinement stopped: {type(exc).__name__}: {exc}"
+        say(msg)
+        return FullBandResult("failed", msg, result.problem.band)
 
 
 def parameters_of(pb: Problem, stage: Stage) -> dict[str, float]:

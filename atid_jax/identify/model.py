@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .drive import BenchSpec, bench_forces
+from .drive import BenchSpec, bench_forces, coulomb_force_N
 from .effects import EFFECTS, States
 from .preprocess import apply_gain, fft_length
 
@@ -135,8 +135,8 @@ def predict(layout: Layout, theta, on, rec: RecordArrays, c: Consts, filtered: b
     """
     base = theta[: layout.n_base]
     inertial, friction, offset = bench_forces(layout.spec, base, rec.v, rec.a, c.width_m_s)
-    s = jnp.tanh(rec.v / c.width_m_s)
-    st = States(rec.z, rec.v, rec.a, rec.t, rec.temp, s, inertial, friction, c.force_width_N, c.dt)
+    st = States(rec.z, rec.v, rec.a, rec.t, rec.temp, c.width_m_s, inertial, friction, c.force_width_N, c.dt,
+                coulomb_force_N(layout.spec, base))
     F = inertial + friction + offset
     gain = rec.gain if filtered else jnp.ones_like(rec.gain)
     any_filter = False

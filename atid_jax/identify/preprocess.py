@@ -19,6 +19,10 @@ k_s x 1 um = 100 N of force, so the contact deflection is not reconstructed from
 4. ``trim_s`` (and at least 3 / f_c) is dropped at both ends of every record: filter edge
    transients and start-up ramps get weight 0 in the fit and in the error reports.
 
+5. ``cutoff_Hz = 0``: the band is chosen from the data (`band.select_band`): the displacement
+   is low-passed at its motion band f_z and the force (and the model force) at the analysis band
+   f_a >= f_z, up to where the measured force reaches its noise floor (at most 0.4 f_s).
+
 The compliance of the contact is then an optional effect (`series_compliance`), identifiable
 only when its resonance lies inside the measured band; otherwise the rigid limit is the model.
 """
@@ -74,8 +78,13 @@ def decimation_factor(dt_s: float, cutoff_Hz: float) -> int:
     return max(1, int(np.floor(1.0 / (dt_s * 20.0 * cutoff_Hz))))
 
 
-def effective_cutoff_Hz(settings: Settings, dt_s: float) -> float:
-    """The cut-off actually used: settings.cutoff_Hz clamped to 0.4 x the sampling rate."""
+def effective_cutoff_Hz(settings: Settings, dt_s: float, band=None) -> float:
+    """The cut-off actually used: settings.cutoff_Hz clamped to 0.4 x the sampling rate, or with
+    ``cutoff_Hz = 0`` the analysis band chosen from the data (`band.select_band`, given here)."""
+    if settings.cutoff_Hz == 0:
+        if band is None:
+            raise ValueError("cutoff_Hz = 0 (the band from the data) needs the dataset's band")
+        return float(min(band.analysis_Hz, 0.4 / dt_s))
     return float(min(settings.cutoff_Hz, 0.4 / dt_s))
 
 
@@ -121,12 +130,18 @@ def lowpass(x, dt_s: float, cutoff_Hz: float, order: int) -> np.ndarray:
     return apply_gain(x, filter_gain(len(x), dt_s, cutoff_Hz, order), pad_length(dt_s, cutoff_Hz))
 
 
-def preprocess(record: Record, settings: Settings) -> Features:
-    """Filter, differentiate and weight one record (see the module docstring)."""
+def preprocess(record: Record, settings: Settings, band=None) -> Features:
+    """Filter, differentiate and weight one record (see the module docstring).
+
+    With ``settings.cutoff_Hz = 0`` the `band` chosen from the data (`band.select_band`) sets two
+    cut-offs: the displacement is low-passed at its motion band f_z (above it the derivatives
+    are quantisation noise) and the force, the model force and every in-band number at the
+    analysis band f_a; the edge trim is then at least 3 / f_z."""
     dt = record.dt_s
-    fc = effective_cutoff_Hz(settings, dt)
+    fc = effective_cutoff_Hz(settings, dt, band)
+    fz = fc if settings.cutoff_Hz != 0 else float(min(band.motion_Hz, fc))
     order = settings.filter_order
-    z = lowpass(record.displacement_m, dt, fc, order)
+    z = lowpass(record.displacement_m, dt, fz, order)
     v = np.gradient(z, dt)
     a = np.gradient(v, dt)
     f_raw = np.asarray(record.force_N, float)
@@ -143,7 +158,7 @@ def preprocess(record: Record, settings: Settings) -> Features:
     z, v, a, f_raw, f, t = (x[::q] for x in (z, v, a, f_raw, f, t))
     dt = dt * q
     n = len(t)
-    edge = int(np.ceil(max(settings.trim_s, 3.0 / fc) / dt))
+    edge = int(np.ceil(max(settings.trim_s, 3.0 / fc, 3.0 / fz) / dt))
     edge = min(edge, n // 4)
     w = np.zeros(n)
     w[edge : n - edge] = 1.0

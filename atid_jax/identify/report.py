@@ -134,6 +134,7 @@ def build_report(res: IdentifyResult, figures: list[str] | None = None) -> dict:
         "candidate_rounds": rounds,
         "residual_dependence": {"before": res.dependence_before, "after": res.dependence_after},
         "stop_reason": res.stop_reason,
+        "fullband": None if getattr(res, "fullband", None) is None else res.fullband.as_dict(),
         "settings": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(pb.settings).items()},
         "figures": figures or [],
     }
@@ -234,12 +235,14 @@ def write_figures(res: IdentifyResult, out: Path) -> list[str]:
     return names
 
 
-def write_report(res: IdentifyResult, out: str | Path, figures: bool = True) -> dict:
-    """Figures, then DIR/report.json (atomically); returns the report."""
+def write_report(res: IdentifyResult, out: str | Path, figures: bool = True, extra: dict | None = None) -> dict:
+    """Figures, then DIR/report.json (atomically); returns the report. `extra`: further top-level
+    entries (the calibrated overlay, the road impact)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     names = write_figures(res, out) if figures else []
     report = build_report(res, names)
+    report.update(_f(extra or {}))
     write_json_atomic(out / "report.json", report)
     return report
 
@@ -277,4 +280,13 @@ def summary(report: dict) -> str:
     else:
         lines.append("  no effect added")
     lines.append(f"stopped: {report['stop_reason']}")
+    fb = report.get("fullband")
+    if fb:
+        lines.append(f"full-band refinement: {fb['status']}; {fb['message']}")
+    impact = report.get("road_impact")
+    if impact:
+        lines.append(f"road impact (quarter car {impact['model']}, {impact['seeds']} roads, calibrated / declared):")
+        for k, m in impact["metrics"].items():
+            r = m["ratio"]
+            lines.append(f"  {k}: {r['mean']:.4f} [{r['ci95'][0]:.4f}, {r['ci95'][1]:.4f}]")
     return "\n".join(lines)

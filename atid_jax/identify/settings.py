@@ -28,7 +28,13 @@ ALL_EFFECTS = (
     "series_compliance",
     "motor_lag",
     "temperature_drift",
+    "dahl_friction",
+    "friction_backlash",
 )
+# searched unless [search] candidates says otherwise: every effect but the two with a state along
+# the record (pre-sliding, backlash), which are opt-in: a scan along every record each, the
+# slowest candidates (docs/identification.md)
+DEFAULT_CANDIDATES = tuple(e for e in ALL_EFFECTS if e not in ("dahl_friction", "friction_backlash"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,13 +47,19 @@ class Settings:
     trim_s: float = 0.2
     friction_width_fraction: float = 0.02
     # [search]
-    candidates: tuple[str, ...] = ALL_EFFECTS
+    candidates: tuple[str, ...] = DEFAULT_CANDIDATES
     max_effects: int = 4
     min_share: float = 0.05
     bic_threshold: float = 10.0
     noise_floor_factor: float = 1.15
     flexible_fallback: bool = True
     max_steps: int = 200
+    # [road_impact]: the quarter car with the declared vs the calibrated actuator (sf, pf)
+    road_impact: bool = True
+    road_impact_seeds: int = 8
+    road_impact_duration_s: float = 10.0
+    # [fullband]: refine the final model with the bench simulator (sf, pf; identify/fullband.py)
+    fullband_refine: bool = True
 
 
 _SECTIONS = {
@@ -61,6 +73,8 @@ _SECTIONS = {
         "flexible_fallback",
         "max_steps",
     ),
+    "road_impact": ("road_impact", "road_impact_seeds", "road_impact_duration_s"),
+    "fullband": ("fullband_refine",),
 }
 
 # (kind, low, high) per key; bounds inclusive unless noted in `_OPEN`
@@ -76,8 +90,13 @@ _RULES: dict[str, tuple[str, float | None, float | None]] = {
     "noise_floor_factor": ("float", 1.0, None),
     "flexible_fallback": ("bool", None, None),
     "max_steps": ("int", 1, 100000),
+    "road_impact": ("bool", None, None),
+    "road_impact_seeds": ("int", 2, 10000),
+    "road_impact_duration_s": ("float", 3.0, 3600.0),
+    "fullband_refine": ("bool", None, None),
 }
-_OPEN = {"cutoff_Hz", "friction_width_fraction"}
+# cutoff_Hz = 0: the band is chosen from the data (identify/band.py)
+_OPEN = {"friction_width_fraction"}
 
 
 def default_settings_path() -> Path:

@@ -23,11 +23,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import elements as el
-from .drive import bench_spec
+from .drive import bench_spec, coulomb_force_N
 from .effects import EFFECTS, States
 from .io import write_dataset
 
-__all__ = ["DEFAULT_EFFECTS", "DRIVE_TRUTH", "make_dataset", "multisine"]
+__all__ = ["DEFAULT_EFFECTS", "DRIVE_TRUTH", "make_actuator_dataset", "make_dataset", "multisine"]
 
 DRIVE_TRUTH = {"mass_kg": 95.0, "coulomb_friction_N": 20.0, "viscous_friction_Ns_m": 200.0, "offset_N": -3.0}
 
@@ -42,6 +42,8 @@ DEFAULT_EFFECTS = {
     "series_compliance": {"compliance_frequency_Hz": 8.0, "compliance_damping_ratio": 0.1},
     "motor_lag": {"lag_time_s": 0.008},
     "temperature_drift": {"drift_coefficient_per_unit": 0.02},
+    "dahl_friction": {"dahl_stiffness_N_m": 4.0e3},  # 5 mm pre-sliding distance at F_c = 20 N
+    "friction_backlash": {"friction_backlash_m": 4.0e-3},
 }
 
 
@@ -79,8 +81,8 @@ def _force_from_states(actuator, spec, base, effects, z, v, a, t, width, temp):
         inertial = el.inerter_force(a, b)
         friction = G * el.coulomb_viscous_torque(G * v, tc, tv, G * width)
         F = inertial + friction
-    s = jnp.tanh(v / width)
-    st = States(z, v, a, t, temp, s, inertial, friction, 0.01 * jnp.sqrt(jnp.mean(inertial**2)), t[1] - t[0])
+    st = States(z, v, a, t, temp, width, inertial, friction, 0.01 * jnp.sqrt(jnp.mean(inertial**2)), t[1] - t[0],
+                coulomb_force_N(spec, base))
     for name, p in effects.items():
         e = EFFECTS[name]
         if e.stage == "additive":
@@ -128,6 +130,14 @@ def _compliant_force(actuator, spec, base, effects, t, zf, width, temp, f_n, zet
     x0 = jnp.stack([zf(t[0]), vf(t[0])])
     _, F = jax.lax.scan(step, x0, (t, temp))
     return F
+
+
+def _as_recorded(z, F, rng, noise_rel: float, quant_m: float) -> dict[str, np.ndarray]:
+    """The columns a rig records of the true z and F: white force noise (`noise_rel` x RMS
+    force), 16-bit load-cell quantisation over +-1.5 x the peak force, encoder quantisation of z."""
+    F_noisy = F + noise_rel * np.sqrt(np.mean(F**2)) * rng.standard_normal(len(F))
+    q_F = 3.0 * np.max(np.abs(F)) / 2**16
+    return {"displacement_m": np.round(z / quant_m) * quant_m, "force_N": np.round(F_noisy / q_F) * q_F}
 
 
 def make_dataset(
@@ -195,11 +205,7 @@ def make_dataset(
             F = _truth_force(actuator, spec, base_v, effects, t, zf, width, temp_var)
         F = np.asarray(F)
         z = np.asarray(jax.vmap(zf)(t))
-        F_noisy = F + noise_rel * np.sqrt(np.mean(F**2)) * rng.standard_normal(n)
-        q_F = 3.0 * np.max(np.abs(F)) / 2**16
-        F_noisy = np.round(F_noisy / q_F) * q_F
-        z_q = np.round(z / quant_m) * quant_m
-        cols = {"time_s": np.asarray(t) + 10.0 * i, "displacement_m": z_q, "force_N": F_noisy}
+        cols = {"time_s": np.asarray(t) + 10.0 * i, **_as_recorded(z, F, rng, noise_rel, quant_m)}
         if temperature:
             cols["temperature_C"] = np.round(temp, 1)
         records.append((f"rec{i}_{role}.csv", role, cols))
@@ -210,4 +216,56 @@ def make_dataset(
         parameters=known,
         name=f"synthetic-{actuator}-{seed}",
         description="synthetic: " + (", ".join(effects) or "no undeclared effect"),
+    )
+
+
+class _Motion:
+    """A prescribed rod motion z(t) (m) with exact derivatives, for `atid_jax.bench.bench_force`."""
+
+    def __init__(self, zf):
+        self.position = zf
+        self.velocity = jax.grad(zf)
+        self.acceleration = jax.grad(jax.grad(zf))
+
+
+def make_actuator_dataset(
+    folder: str | Path,
+    model: str = "sf",
+    overrides: tuple[str, ...] = (),
+    seed: int = 0,
+    fs_Hz: float = 500.0,
+    duration_s: float = 4.0,
+    n_fit: int = 2,
+    n_validate: int = 1,
+    noise_rel: float = 0.01,
+    quant_m: float = 1e-6,
+    amplitude_m: float = 0.03,
+) -> Path:
+    """A bench dataset recorded from the quarter car's own actuator (`atid_jax.actuator`, the
+    resolved equations: compliant contact with clearance, node mass, friction, any
+    `params.Effects`), driven by the multisine z(t) through `atid_jax.bench.bench_force`, with
+    configs/paper.toml and `overrides` (``section.name=value``, e.g. a hidden effect). The
+    truth of an end-to-end check: identify it, write calibrated.toml, compare the quarter car."""
+    from ..bench import bench_force
+    from ..config import default_config_path, load_config
+    from ..suspension import resolved
+
+    p = resolved(load_config(default_config_path(), list(overrides)))
+    rng = np.random.default_rng(seed + 2000)
+    n = int(round(duration_s * fs_Hz))
+    t = np.arange(n) / fs_Hz
+    records = []
+    for i in range(n_fit + n_validate):
+        role = "fit" if i < n_fit else "validate"
+        zf = multisine(seed * 100 + i, amplitude_m)
+        F = np.asarray(bench_force(model, p, _Motion(zf), jnp.asarray(t)))
+        if not np.all(np.isfinite(F)):
+            raise RuntimeError(f"make_actuator_dataset: the bench solve failed for record {i}")
+        z = np.asarray(jax.vmap(zf)(jnp.asarray(t)))
+        cols = {"time_s": t + 10.0 * i, **_as_recorded(z, F, rng, noise_rel, quant_m)}
+        records.append((f"rec{i}_{role}.csv", role, cols))
+    return write_dataset(
+        folder, model, records, parameters={"lead_m": float(p.screw.lead_m)},
+        name=f"actuator-{model}-{seed}",
+        description="synthetic from atid_jax.actuator: " + (", ".join(overrides) or "paper config"),
     )
