@@ -102,8 +102,10 @@ def screw_friction_torque(omega, f_d, p: Params, width_rad_s, coulomb: bool = Tr
     are returned by `stick_limit_terms`. `width_rad_s=None`: exact sgn."""
     sc, ef = p.screw, p.effects
     G = sc.transmission_rad_m
-    declared = el.coulomb_viscous_torque(omega, sc.static_friction_Nm if coulomb else 0.0,
-                                         sc.viscous_friction_Nms, width_rad_s)
+    if coulomb:
+        declared = el.coulomb_viscous_torque(omega, sc.static_friction_Nm, sc.viscous_friction_Nms, width_rad_s)
+    else:
+        declared = sc.viscous_friction_Nms * omega
     if present(ef.friction_temperature_coefficient_per_K) and present(ef.temperature_rise_K):
         declared = declared + el.temperature_drift(declared, ef.friction_temperature_coefficient_per_K,
                                                    ef.temperature_rise_K)
@@ -124,7 +126,8 @@ def screw_friction_torque(omega, f_d, p: Params, width_rad_s, coulomb: bool = Tr
 def stick_limit_terms(omega, f_d, p: Params):
     """(centre, limit) of the stick-slip friction torque band (N·m) for the reduced model: the
     friction holds anywhere in [centre - limit, centre + limit] and slides at its edges, so
-    sliding at + gives T_c + dT_c (+ Stribeck, + load), at - the mirror with -T_c + dT_c."""
+    sliding at + gives T_c + dT_c (+ Stribeck, + load), at - the mirror with -T_c + dT_c.
+    centre is None for a symmetric band (no asymmetry)."""
     sc, ef = p.screw, p.effects
     G = sc.transmission_rad_m
     limit = sc.static_friction_Nm
@@ -134,7 +137,7 @@ def stick_limit_terms(omega, f_d, p: Params):
         limit = limit + el.stribeck_excess(omega, ef.stribeck_torque_Nm, ef.stribeck_speed_rad_s)
     if present(ef.load_friction_coefficient):
         limit = limit + ef.load_friction_coefficient * el.load_magnitude(f_d, p.smoothing.contact_force_width_N) / G
-    centre = ef.coulomb_asymmetry_Nm if present(ef.coulomb_asymmetry_Nm) else 0.0
+    centre = ef.coulomb_asymmetry_Nm if present(ef.coulomb_asymmetry_Nm) else None
     return centre, limit
 
 
@@ -229,7 +232,7 @@ def rotating_assembly(
     if has_dahl(p):  # the Coulomb part is the pre-sliding state, in both stiff-mode treatments
         t_d = x[_mechanical_size(model, p)]
         centre, limit = stick_limit_terms(omega, f_d, p)
-        t_f = screw_friction_torque(omega, f_d, p, w.screw, coulomb=False) + centre + t_d
+        t_f = screw_friction_torque(omega, f_d, p, w.screw, coulomb=False) + (0.0 if centre is None else centre) + t_d
         extra.append(jnp.reshape(el.dahl_rate(t_d, omega, p.effects.dahl_stiffness_Nm_rad, limit, w.screw), (1,)))
     elif has_play(p):  # the stick-slip band opens only toward the side the play is closed on
         relax = p.model.stick_relaxation_s if stick_relaxation_s is None else stick_relaxation_s
@@ -239,7 +242,7 @@ def rotating_assembly(
         e_pos, e_neg = el.play_engagement(rel, half, edge)
         smooth_part = screw_friction_torque(omega, f_d, p, w.screw, coulomb=False)
         centre, limit = stick_limit_terms(omega, f_d, p)
-        centre = centre + 0.5 * limit * (e_pos - e_neg)
+        centre = (0.0 if centre is None else centre) + 0.5 * limit * (e_pos - e_neg)
         band = 0.5 * limit * (e_pos + e_neg)
         coulomb = G * centre + el.stick_slip_force(
             load - G * (smooth_part + centre), yd, inertance, G * band, relax, G * p.smoothing.stick_slip_width_Nm)
@@ -250,9 +253,13 @@ def rotating_assembly(
     else:
         smooth_part = screw_friction_torque(omega, f_d, p, w.screw, coulomb=False)
         centre, limit = stick_limit_terms(omega, f_d, p)
-        coulomb = G * centre + el.stick_slip_force(
-            load - G * (smooth_part + centre), yd, inertance, G * limit, stick_relaxation_s,
-            G * p.smoothing.stick_slip_width_Nm)
+        if centre is None:  # symmetric: the paper's program, term for term
+            coulomb = el.stick_slip_force(load - G * smooth_part, yd, inertance, G * limit, stick_relaxation_s,
+                                          G * p.smoothing.stick_slip_width_Nm)
+        else:
+            coulomb = G * centre + el.stick_slip_force(
+                load - G * (smooth_part + centre), yd, inertance, G * limit, stick_relaxation_s,
+                G * p.smoothing.stick_slip_width_Nm)
         t_f = smooth_part + coulomb / G
     ydd = (load - G * t_f) / inertance
     diss = contact_dissipation_W + (t_f if t_p is None else t_f + t_p) * omega

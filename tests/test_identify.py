@@ -20,7 +20,8 @@ from atid_jax.identify.settings import ALL_EFFECTS
 def _run(tmp_path_factory, name, actuator="drive", effects=None, seed=1, settings=None, **kw):
     folder = tmp_path_factory.mktemp(name)
     synth.make_dataset(folder, actuator=actuator, effects=effects or {}, seed=seed, **kw)
-    return identify(load_dataset(folder), settings or Settings())
+    # the inverse-model loop on its own: the full-band refinement (sf, pf) has its own tests
+    return identify(load_dataset(folder), settings or Settings(fullband_refine=False))
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +118,7 @@ def test_an_opt_in_element_with_a_state_is_found_when_searched(tmp_path_factory,
     """The two candidates with a state along the record (pre-sliding, the play operator): found
     first when searched, their parameter recovered."""
     res = _run(tmp_path_factory, effect, effects={effect: None}, seed=1, duration_s=4.0,
-               settings=Settings(candidates=ALL_EFFECTS))
+               settings=Settings(candidates=ALL_EFFECTS, fullband_refine=False))
     assert res.added and res.added[0]["name"] == effect
     assert res.added[0]["parameters"][parameter] == pytest.approx(synth.DEFAULT_EFFECTS[effect][parameter], rel=rel)
     assert res.final.nrmse_val <= 0.5 * res.declared.nrmse_val

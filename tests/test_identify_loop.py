@@ -61,7 +61,9 @@ def test_the_calibrated_quarter_car_rides_like_the_truth(bench, tmp_path):
 
 def test_identify_writes_the_overlay_and_the_road_impact(bench, tmp_path):
     settings = tmp_path / "identify.toml"
-    settings.write_text("[road_impact]\nroad_impact_seeds = 2\nroad_impact_duration_s = 3.0\n")
+    # the refinement is tested above and in test_identify_fullband.py: left out here (time)
+    settings.write_text("[road_impact]\nroad_impact_seeds = 2\nroad_impact_duration_s = 3.0\n"
+                        "[fullband]\nfullband_refine = false\n")
     out = tmp_path / "out"
     assert main(["identify", str(bench), "--out", str(out), "--config", str(settings), "--no-figures",
                  "--quiet"]) == 0

@@ -119,11 +119,14 @@ def test_four_devices_match_one_device(tmp_path):
     assert sorted(one.files) == sorted(four.files)
     assert one["seeds"].tolist() == four["seeds"].tolist() == list(range(3, 9))
     assert four["body_acc"].shape[0] == 6  # padding trimmed
-    for k in one.files:
+    for k in sorted(one.files, key=lambda k: "steps" in k):  # the results first, then the step counts
         if k == "seeds":
             continue
-        if "steps" in k:  # a moved step: a few in ten thousand
-            np.testing.assert_allclose(four[k], one[k], rtol=0.02, err_msg=k)
+        if "steps" in k:
+            # rounding moves a few accepted steps, and near a stuck screw that reshapes the step
+            # sequence: up to 2.0 % on one seed of six (jax 0.10.2, measured), the results above
+            # still agreeing to 1e-5
+            np.testing.assert_allclose(four[k], one[k], rtol=0.05, err_msg=k)
         elif k == "body_acc":
             scale = np.sqrt(np.mean(one[k] ** 2))
             np.testing.assert_allclose(four[k], one[k], rtol=0, atol=1e-5 * scale, err_msg=k)

@@ -160,14 +160,27 @@ def write_figures(res: IdentifyResult, out: Path) -> list[str]:
     t = ft.t_s
     idx = np.flatnonzero(m)
     idx = idx[: int(min(len(idx), 6.0 / ft.dt_s))]
-    fig, axs = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    fb = getattr(res, "fullband", None)
+    refined = fb is not None and fb.accepted and fb.predictions_val
+    fig, axs = plt.subplots(3 if refined else 2, 1, figsize=(10, 9 if refined else 6), sharex=True)
     for ax, st, lab in ((axs[0], d, "declared"), (axs[1], f, "final")):
         ax.plot(t[idx], ft.force_raw_N[idx], color="0.6", lw=0.6, label="measured")
         ax.plot(t[idx], st.raw_val[rec][idx], color="C0" if st is d else "C3", lw=1.0, label=f"model ({lab})")
         ax.set_ylabel("force (N)")
-        ax.set_title(f"{ft.name}: {lab} model, validation NRMSE {st.nrmse_val:.4f}")
+        ax.set_title(f"{ft.name}: {lab} model, validation NRMSE {st.nrmse_val:.4f} (raw, full band)")
         ax.legend(loc="upper right")
-    axs[1].set_xlabel("time (s)")
+    if refined:  # the bench simulator over the full band, on the record's own samples
+        r = next(x for x in pb.dataset.records if x.role == "validate")
+        tr = r.time_s - r.time_s[0]  # as the features: time since the record start
+        keep = (tr >= t[idx[0]]) & (tr <= t[idx[-1]])
+        sc = fb.scores["simulator_refined"]
+        axs[2].plot(tr[keep], r.columns["force_N"][keep], color="0.6", lw=0.6, label="measured")
+        axs[2].plot(tr[keep], fb.predictions_val[0][keep], color="C2", lw=1.0, label="bench simulator (refined)")
+        axs[2].set_ylabel("force (N)")
+        axs[2].set_title(f"{r.name}: final model refined by the bench simulator, validation NRMSE "
+                         f"{sc['nrmse_raw']:.4f} (raw, full band; {sc['ratio_raw']:.2f} x noise floor)")
+        axs[2].legend(loc="upper right")
+    axs[-1].set_xlabel("time (s)")
     fig.tight_layout()
     fig.savefig(out / "force_before_after.png", dpi=110)
     plt.close(fig)
