@@ -71,7 +71,8 @@ def test_identify_writes_the_overlay_and_the_road_impact(bench, tmp_path):
     impact = report["road_impact"]
     assert impact["seeds"] == 2
     speed = impact["metrics"]["rms_motor_speed_rad_s"]
-    assert speed["ratio"]["mean"] == pytest.approx(speed["calibrated"]["mean"] / speed["declared"]["mean"], rel=0.05)
+    # the per-seed ratio (2 short roads: its mean is not the ratio of the means)
+    assert speed["ratio"]["n"] == 2 and speed["declared"]["n"] == 2
     # the load-dependent friction slows the screw on the road
     assert speed["ratio"]["mean"] < 0.99
     # the overlay is a valid config on top of the paper's, and carries its provenance

@@ -30,8 +30,11 @@ def register(subparsers) -> argparse.ArgumentParser:
             "Fit the declared actuator model (sf, pf or drive) to a bench dataset by least squares, "
             "analyse the held-out residual, add the library effects that explain it (offset, "
             "asymmetric_friction, stribeck_friction, load_dependent_friction, position_periodic, "
-            "quadratic_damping, series_compliance, motor_lag, temperature_drift), and report the "
-            "validation error before and after. See docs/identification.md."
+            "quadratic_damping, series_compliance, motor_lag, temperature_drift; opt-in: dahl_friction, "
+            "friction_backlash), refine an sf/pf model with the bench simulator over the band the data "
+            "supports, and report the validation error before and after. Writes DIR/report.json, "
+            "DIR/calibrated.toml (a --config overlay for simulate and optimise.run) and figures. "
+            "See docs/identification.md."
         ),
     )
     p.add_argument(
