@@ -177,8 +177,8 @@ def write_figures(res: IdentifyResult, out: Path) -> list[str]:
         axs[2].plot(tr[keep], r.columns["force_N"][keep], color="0.6", lw=0.6, label="measured")
         axs[2].plot(tr[keep], fb.predictions_val[0][keep], color="C2", lw=1.0, label="bench simulator (refined)")
         axs[2].set_ylabel("force (N)")
-        axs[2].set_title(f"{r.name}: final model refined by the bench simulator, validation NRMSE "
-                         f"{sc['nrmse_raw']:.4f} (raw, full band; {sc['ratio_raw']:.2f} x noise floor)")
+        axs[2].set_title(f"{r.name}: refined bench simulator, validation NRMSE {sc['nrmse_raw']:.4f} "
+                         f"(raw; {sc['ratio_raw']:.2f} x noise floor)")
         axs[2].legend(loc="upper right")
     axs[-1].set_xlabel("time (s)")
     fig.tight_layout()
