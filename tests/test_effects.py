@@ -78,8 +78,8 @@ def test_power_balance_closes_with_every_effect(model, extra):
 def test_reduced_model_keeps_every_effect_within_half_a_percent_of_resolved(model):
     """The reduced model carries Stribeck, asymmetry, load and temperature in its stick-slip
     limit (`actuator.stick_limit_terms`); the resolved equations keep them under tanh. (The pf
-    runs the same `rotating_assembly` code for the screw; its planets are unchanged: sf only,
-    for the suite's time. Measured on pf: within 0.5 % as well.)"""
+    runs the same `rotating_assembly` code for the screw and its planets are untouched by the
+    effects: sf only, for the suite's time.)"""
     base = ["solver.seeds=2", "solver.duration_s=4.0", "solver.transient_s=1.0", *EVERY_EFFECT]
     red = run_monte_carlo(model, load_config(overrides=base)).metrics
     res = run_monte_carlo(model, load_config(overrides=[*base, 'model.stiff_modes="resolved"'])).metrics

@@ -206,24 +206,30 @@ def write_calibrated(res: IdentifyResult, folder: str | Path, entries: list[Entr
     return path
 
 
+def _as_overlay(pairs) -> dict[str, dict[str, float]]:
+    """``[(section, key, value), ...]`` -> a config overlay table (`config.merge_overlay`)."""
+    out: dict[str, dict[str, float]] = {}
+    for sec, key, value in pairs:
+        out.setdefault(sec, {})[key] = value
+    return out
+
+
 def declared_and_calibrated(res: IdentifyResult, entries: list[Entry], duration_s: float, seeds: int):
     """(declared, calibrated) `Params` of the quarter car: configs/paper.toml with the dataset's
-    known values (the actuator as declared), and the same with the overlay `entries` on top."""
-    from ..config import default_config_path, from_dict, read_toml
+    known values (the actuator as declared), and the same with the overlay `entries` on top,
+    each merged by `config.merge_overlay` as ``--config`` does."""
+    from ..config import default_config_path, from_dict, merge_overlay, read_toml
     from .drive import _resolve
 
     path = default_config_path()
-    raw = read_toml(path)
-    for name, value in res.problem.dataset.parameters.items():
-        key = _resolve(name)
-        if key is not None:
-            raw[key[0]][key[1]] = value
-    raw["solver"].update(duration_s=float(duration_s), seeds=int(seeds))
-    declared = from_dict(raw, source=f"{path} + {res.problem.dataset.name} manifest")
-    for x in entries:
-        if x.value is not None:
-            raw.setdefault(x.section, {})[x.key] = float(x.value)
-    calibrated = from_dict(raw, source=f"{path} + calibrated.toml")
+    ds = res.problem.dataset
+    known = [(*k, v) for n, v in ds.parameters.items() if (k := _resolve(n)) is not None]
+    roads = [("solver", "duration_s", float(duration_s)), ("solver", "seeds", int(seeds))]
+    raw, origins = merge_overlay(read_toml(path), _as_overlay(known + roads), f"{ds.name} manifest")
+    declared = from_dict(raw, source=f"{path} + {ds.name} manifest", origins=origins)
+    cal = _as_overlay((x.section, x.key, float(x.value)) for x in entries if x.value is not None)
+    raw, origins = merge_overlay(raw, cal, "calibrated.toml", origins)
+    calibrated = from_dict(raw, source=f"{path} + calibrated.toml", origins=origins)
     return declared, calibrated
 
 
