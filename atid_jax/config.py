@@ -4,7 +4,9 @@ The first file is the base config; each later file is an overlay (any subset of 
 and keys), merged key by key by `merge_overlay`, later files winning; ``--set`` applies last.
 
 Every check reads its rule from the field metadata in `atid_jax.params`; an invalid value raises
-`ConfigError` naming the file (or ``--set``), the field, the value and what was expected.
+`ConfigError` naming the file (or ``--set``), the field, the value and what was expected. The
+settings files of ``identify``, ``optimise.run`` and ``report`` are checked by the same code
+(`check_tables` / `check_table` over `rules_of` their frozen dataclasses, fields made by `setting`).
 
 Magnitude (unit) check, for fields whose rule has a ``typical`` range: a nonzero value outside
 that range is accepted with a `ConfigWarning`; one more than `UNIT_FACTOR` times outside it is
@@ -15,6 +17,7 @@ refused, because a unit slip (grams or tonnes for kg, mm for m, N/mm for N/m) is
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import tomllib
 import warnings
@@ -28,7 +31,7 @@ from .params import SECTIONS, Params, Rule, field_names, rule_of
 __all__ = [
     "load_config", "parse_override", "from_dict", "default_config_path", "read_toml", "check_value",
     "check_field", "check_consistency", "check_model", "merge_overlay", "config_paths", "read_configs",
-    "UNIT_FACTOR", "MIN_SAVED_SAMPLES",
+    "UNIT_FACTOR", "MIN_SAVED_SAMPLES", "setting", "rules_of", "check_table", "check_tables",
 ]
 
 # a value more than this factor outside its field's typical range is refused as a unit slip
@@ -123,13 +126,34 @@ def _check(where: str, rule: Rule, value: Any) -> Any:
             raise fail()
         return value
     if rule.kind == "str":
-        if not isinstance(value, str) or value not in rule.choices:
+        if not isinstance(value, str) or (rule.choices and value not in rule.choices):
             raise fail()
         return value
     if rule.kind == "float_list":
         if not isinstance(value, list):
             raise fail()
         return tuple(number(v) for v in value)
+    if rule.kind == "float_lists":
+        if not isinstance(value, list) or not all(isinstance(v, list) for v in value):
+            raise fail()
+        return tuple(tuple(number(x) for x in v) for v in value)
+    if rule.kind == "str_list":
+        if not isinstance(value, list) or not all(
+                isinstance(v, str) and (not rule.choices or v in rule.choices) for v in value):
+            raise fail()
+        return tuple(value)
+    if rule.kind == "pairs":  # ["section.field", [values]]: a parameter sweep
+        if not isinstance(value, list) or not all(
+                isinstance(v, list) and len(v) == 2 and isinstance(v[0], str) and v[0].count(".") == 1
+                and isinstance(v[1], list) for v in value):
+            raise fail()
+        for name, _ in value:
+            check_field(*name.split("."), where)
+        return tuple((name, tuple(number(x) for x in vals)) for name, vals in value)
+    if rule.kind == "table":
+        if not isinstance(value, Mapping):
+            raise fail()
+        return value
     raise AssertionError(rule.kind)
 
 
@@ -157,6 +181,79 @@ def _check_magnitude(where: str, rule: Rule, v: float) -> None:
     )
 
 
+def setting(rule: Rule) -> Any:
+    """A field of a frozen settings dataclass that carries `rule` (and its default, if any)."""
+    if rule.default is None and not rule.optional:
+        return dataclasses.field(metadata={"rule": rule})
+    return dataclasses.field(default=rule.default, metadata={"rule": rule})
+
+
+def rules_of(cls: type) -> dict[str, Rule]:
+    """The `Rule` of every field of `cls` (a dataclass or an equinox Module), in field order."""
+    return {f.name: f.metadata["rule"] for f in dataclasses.fields(cls)}
+
+
+def _omissible(rule: Rule) -> bool:
+    return rule.default is not None or rule.optional
+
+
+def check_table(
+    table: Any, rules: Mapping[str, Rule], sec: str, source: str,
+    origins: Mapping[str, str] | None = None,
+) -> dict[str, Any]:
+    """Validate one table `sec` of a config against `rules` (name -> `Rule`, e.g. `rules_of`).
+
+    Returns every key of `rules`: its checked value (`_check`), else its default (None for an
+    optional key). `ConfigError` naming the file, ``sec.key`` and what was expected for a value
+    that is not a table, an unknown key, a missing required key or a bad value. `origins` maps
+    ``"sec.key"`` to the file that set it where it is not `source` (overlays, ``--set``)."""
+    origins = origins or {}
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{source}: [{sec}] must be a table, got {_short(table)}")
+    for key in table:
+        if key not in rules:
+            raise ConfigError(
+                f"{origins.get(f'{sec}.{key}', source)}: unknown key {sec}.{_label(key)}; "
+                f"expected one of {', '.join(rules)}"
+            )
+    values = {}
+    for name, rule in rules.items():
+        if name not in table:
+            if not _omissible(rule):
+                raise ConfigError(f"{source}: missing key {sec}.{name}")
+            values[name] = rule.default
+            continue
+        where = origins.get(f"{sec}.{name}", source)
+        values[name] = _check(f"{where}: {sec}.{name}", rule, table[name])
+    return values
+
+
+def check_tables(
+    raw: Any, schema: Mapping[str, Mapping[str, Rule]], source: str,
+    origins: Mapping[str, str] | None = None,
+) -> dict[str, dict[str, Any]]:
+    """Validate a config file (a table of tables) against `schema` (section -> its rules).
+
+    An unknown section is refused naming the sections that exist; a section whose every key may
+    be omitted may itself be omitted; each section is checked by `check_table`."""
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f"{source}: expected a table of sections")
+    for sec in raw:
+        if sec not in schema:
+            raise ConfigError(
+                f"{source}: unknown section [{_label(sec)}]; expected one of {', '.join(schema)}"
+            )
+    out = {}
+    for sec, rules in schema.items():
+        table = raw.get(sec)
+        if table is None and all(_omissible(r) for r in rules.values()):
+            table = {}  # every key has a default: the section may be omitted
+        if table is None:
+            raise ConfigError(f"{source}: missing section [{sec}]")
+        out[sec] = check_table(table, rules, sec, source, origins)
+    return out
+
+
 def check_value(where: str, section: str, name: str, value: Any) -> Any:
     """Validate one value of `section.name` (e.g. a CLI flag); `where` starts the message."""
     return _check(where, rule_of(section, name), value)
@@ -169,48 +266,11 @@ def from_dict(
 
     `origins` maps ``"section.name"`` to where that value came from (e.g. ``"--set"``) when it
     did not come from `source`; messages then name it instead of `source`."""
-    origins = origins or {}
-    if not isinstance(raw, Mapping):
-        raise ConfigError(f"{source}: expected a table of sections")
-    for sec in raw:
-        if sec not in SECTIONS:
-            raise ConfigError(
-                f"{source}: unknown section [{_label(sec)}]; expected one of {', '.join(SECTIONS)}"
-            )
-    sections = {}
-    for sec, cls in SECTIONS.items():
-        table = raw.get(sec)
-        if table is None and all(_default(sec, n) is not None for n in field_names(sec)):
-            table = {}  # every key has a default: the section may be omitted
-        if table is None:
-            raise ConfigError(f"{source}: missing section [{sec}]")
-        if not isinstance(table, Mapping):
-            raise ConfigError(f"{source}: [{sec}] must be a table, got {_short(table)}")
-        names = field_names(sec)
-        for key in table:
-            if key not in names:
-                raise ConfigError(
-                    f"{source}: unknown key {sec}.{_label(key)}; expected one of {', '.join(names)}"
-                )
-        values = {}
-        for name in names:
-            if name not in table:
-                default = _default(sec, name)
-                if default is None:
-                    raise ConfigError(f"{source}: missing key {sec}.{name}")
-                values[name] = default
-                continue
-            where = origins.get(f"{sec}.{name}", source)
-            values[name] = _check(f"{where}: {sec}.{name}", rule_of(sec, name), table[name])
-        sections[sec] = cls(**values)
-    params = Params(**sections)
+    schema = {sec: rules_of(cls) for sec, cls in SECTIONS.items()}
+    tables = check_tables(raw, schema, source, origins)
+    params = Params(**{sec: SECTIONS[sec](**tables[sec]) for sec in SECTIONS})
     check_consistency(params, source)
     return params
-
-
-def _default(sec: str, name: str) -> Any:
-    """The value of `sec.name` when a config omits it, or None where the key is required."""
-    return getattr(rule_of(sec, name), "default", None)
 
 
 def check_consistency(p: Params, source: str) -> None:
@@ -261,6 +321,10 @@ def check_consistency(p: Params, source: str) -> None:
             f"{source}: solver.save_rate_hz = {s.save_rate_hz!r}: expected at most the road "
             f"sample rate 1 / road.sample_interval_s = {1.0 / p.road.sample_interval_s:g} Hz"
         )
+    if p.road.profile_path:  # a measured road: read it now, refuse one shorter than a run
+        from .road_profiles import check_profile
+
+        check_profile(p, source)
 
 
 def check_model(model: str, p: Params, source: str) -> None:

@@ -33,6 +33,7 @@ __all__ = [
     "Solver",
     "Params",
     "ISO_8608_CLASSES",
+    "PROFILE_FORMATS",
     "SECTIONS",
 ]
 
@@ -46,7 +47,10 @@ ISO_8608_CLASSES: dict[str, float] = {
 class Rule:
     """How a config value is checked.
 
-    kind: "float", "int", "str", "bool" or "float_list".
+    kind: "float", "int", "str", "bool", "float_list" (low/high per element), "str_list"
+    (choices per element), "float_lists" (a list of float lists, low/high per element),
+    "pairs" (a list of ``["section.field", [numbers]]``: a parameter of `Params` and values) or
+    "table" (a table, checked by its own schema).
     low/high: hard bounds (sign and physical range); ``low_open``/``high_open`` make them strict.
     choices: allowed strings.
     typical: (lo, hi), the range of a real quarter car / actuator, in `unit`. A nonzero value
@@ -64,15 +68,25 @@ class Rule:
     typical: tuple[float, float] | None = None
     unit: str = ""
     default: Any = None  # value of a key a config may omit (None: the key is required)
+    optional: bool = False  # the key may be omitted with no default: it is then None (the loader
+    # fills it in from other values, e.g. a report section's seeds from [report] seeds)
 
     def expected(self) -> str:
         """A human description of what the rule accepts."""
         if self.kind == "str":
-            return "one of " + ", ".join(repr(c) for c in self.choices)
+            return "one of " + ", ".join(repr(c) for c in self.choices) if self.choices else "a string"
         if self.kind == "bool":
             return "true or false"
+        if self.kind == "str_list":
+            return "a list of strings" + (
+                " from " + ", ".join(repr(c) for c in self.choices) if self.choices else "")
+        if self.kind == "pairs":
+            return 'a list of ["section.field", [finite numbers]] pairs'
+        if self.kind == "table":
+            return "a table"
         noun = {"float": "a finite number", "int": "an integer",
-                "float_list": "a list of finite numbers"}[self.kind]
+                "float_list": "a list of finite numbers",
+                "float_lists": "a list of lists of finite numbers"}[self.kind]
         fmt = (lambda x: str(int(x))) if self.kind == "int" else (lambda x: f"{x:g}")
         parts = []
         if self.low is not None:
@@ -230,14 +244,26 @@ class Gear(eqx.Module):
     mesh_damping_ratio: float = nonneg(2.0)
 
 
+PROFILE_FORMATS = ("auto", "csv", "i76", "opencrg")
+
+
 class Road(eqx.Module):
-    """ISO 8608 random road (MODEL.md §4)."""
+    """ISO 8608 random road (MODEL.md §4), or a measured profile (`atid_jax.road_profiles`).
+
+    profile_path "" (the default) is the seeded ISO 8608 road of `iso_class`; a file path
+    (relative to the working directory) drives that measured profile instead, seed k on window k
+    (docs/roads.md). The profile keys shape the compiled program, so they are static.
+    """
 
     iso_class: str = _static(Rule("str", choices=tuple(ISO_8608_CLASSES)))
     speed_kmh: float = positive(300.0, unit="km/h")
     reference_spatial_frequency_per_m: float = positive()
     low_cutoff_per_m: float = nonneg()
     sample_interval_s: float = _num(0.0, 0.01, low_open=True, static=True)
+    profile_path: str = _static(Rule("str", default=""))
+    profile_format: str = _static(Rule("str", choices=PROFILE_FORMATS, default="auto"))
+    profile_track: int = _static(Rule("int", 1, 2, default=1))  # I-76 export: wheel track 1 or 2
+    profile_lateral_m: float = _num(static=True, unit="m", default=0.0)  # OpenCRG lateral position v
 
     @property
     def speed_m_s(self):

@@ -8,6 +8,7 @@ so they are safe in scripts, threads and notebooks (where a returned Figure disp
 from __future__ import annotations
 
 import io
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,7 @@ __all__ = [
     "characteristics_figure",
     "comparison_characteristics_figure",
     "comparison_bars_figure",
+    "trace_figure",
     "save_figure",
 ]
 
@@ -238,3 +240,49 @@ def save_figure(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
     write_bytes_atomic(path, buf.getvalue())
     return path
 
+
+STICK_CAPTION = (
+    "screw stuck (1) where its friction supplies the whole force the relaxed stick constraint asks "
+    "for, |m (y'' + y'/tau)| < G w_ss / 2 (reduced model; resolved or Dahl: |screw speed| within "
+    "the tanh width); docs/events.md"
+)
+
+
+def trace_figure(time_s, series: dict, title: str, window_s=None) -> Figure:
+    """One run's traces (`atid_jax.events.trace`): body acceleration, total tyre load, suspension
+    travel, motor torque and speed, and the screw's stick/slip state (`screw_stuck_flag`, absent
+    for the linear model). `window_s`: (start, end) of a road event, shaded."""
+    t = np.asarray(time_s)
+    fig = Figure(figsize=(11, 8), layout="constrained")
+    axes = fig.subplots(3, 2, sharex=True).ravel()
+    panels = (
+        ("body_acc_m_s2", "body acceleration", "m/s²", 1.0),
+        ("total_tire_load_N", "total tyre load", "N", 1.0),
+        ("suspension_travel_m", "suspension travel", "mm", 1e3),
+        ("motor_torque_Nm", "motor torque", "N·m", 1.0),
+        ("motor_speed_rad_s", "motor speed", "rad/s", 1.0),
+    )
+    for ax, (key, label, unit, scale), color in zip(axes, panels, _COLORS, strict=False):
+        ax.plot(t, scale * np.asarray(series[key]), color=color, lw=1.0)
+        ax.set_title(label, fontsize=10)
+        ax.set_ylabel(unit)
+    axes[1].axhline(0.0, color="k", lw=0.8, ls=":", label="lift-off")
+    axes[1].legend(fontsize=7)
+    ax = axes[5]
+    if "screw_stuck_flag" in series:
+        stuck = np.asarray(series["screw_stuck_flag"])
+        ax.fill_between(t, 0.0, stuck, step="post", color="tab:gray", alpha=0.6, lw=0)
+        ax.set_yticks([0, 1], ["slip", "stuck"])
+        ax.set_title(f"screw stick/slip ({100 * stuck.mean():.0f} % stuck)", fontsize=10)
+        fig.supxlabel(textwrap.fill(STICK_CAPTION, 150), fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "no screw friction in this model", ha="center", va="center", transform=ax.transAxes)
+        ax.set_title("screw stick/slip", fontsize=10)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        if window_s is not None:
+            ax.axvspan(*window_s, color="tab:orange", alpha=0.12, lw=0)
+    for ax in axes[4:]:
+        ax.set_xlabel("time (s)")
+    fig.suptitle(title)
+    return fig

@@ -674,7 +674,7 @@ class Suspension(HybridSystem):
         dw = np.array(dw)
         if not outputs:
             return dw, vals
-        q_out = (a_s, tire, x_s - x_u, f_a, zd, f_a * zd, t_e, omega, qd, p_in, diss)
+        q_out = (a_s, tire, x_s - x_u, f_a, zd, motor_power, t_e, omega, qd, p_in, diss)
         # stored energy (J), with the exact clearance / backlash potentials
         ks, kr = self.ks, getattr(self, "kr", 0.0)
         energy = 0.5 * (self.m_s * v_s**2 + self.m_u * v_u**2 + self.m_n * v_b**2 + self.b1 * yd**2)

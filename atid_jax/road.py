@@ -13,6 +13,9 @@ comparable to Monte-Carlo accuracy.
 Generation is the exact discretisation of the Ornstein-Uhlenbeck process on a uniform grid
 (step `road.sample_interval_s`), started from its stationary distribution, so every sample has
 the right variance; between samples the road is a C1 Catmull-Rom cubic.
+
+A measured profile (`from_profile`, files read by `atid_jax.road_profiles`) is sampled on the
+same grid, `sample_count` samples per run, so both kinds of road are the same `RoadSignal`.
 """
 
 from __future__ import annotations
@@ -31,8 +34,12 @@ __all__ = [
     "white_velocity_psd",
     "velocity_psd",
     "generate",
+    "sample_count",
     "from_profile",
 ]
+
+# samples past ceil(duration / dt) on the road grid: the end sample and the Catmull-Rom guards
+GUARD_SAMPLES = 3
 
 
 def white_velocity_psd(road: Road):
@@ -104,10 +111,17 @@ class RoadSignal(eqx.Module):
         return ds / self.dt_s
 
 
+def sample_count(duration_s: float, dt_s: float) -> int:
+    """Road samples of a run of `duration_s` on a grid of step `dt_s`: ceil(T / dt) + 3, i.e. the
+    samples t_k = k dt up to the first at or after T, then two guard samples (Catmull-Rom needs
+    a neighbour on each side)."""
+    return int(math.ceil(duration_s / dt_s)) + GUARD_SAMPLES
+
+
 def generate(key: Array, road: Road, duration_s: float) -> RoadSignal:
-    """One seeded ISO 8608 road of `duration_s` (plus two guard samples)."""
+    """One seeded ISO 8608 road of `duration_s` (plus two guard samples, `sample_count`)."""
     dt = road.sample_interval_s
-    n = int(math.ceil(duration_s / dt)) + 3
+    n = sample_count(duration_s, dt)
     w0 = 2.0 * jnp.pi * cutoff_hz(road)  # traced: speed and cut-off may be vmapped or differentiated
     intensity = 0.5 * white_velocity_psd(road)  # two-sided intensity of W
     # OU step: q' = a q + sd_step e. As w0 -> 0 it becomes a Brownian road started at zero;
@@ -129,11 +143,29 @@ def generate(key: Array, road: Road, duration_s: float) -> RoadSignal:
     return RoadSignal(jnp.concatenate([q0[None], rest]), dt)
 
 
-def from_profile(distance_m, elevation_m, speed_m_s: float, dt_s: float) -> RoadSignal:
-    """A measured profile (elevation vs distance) driven at constant speed, resampled to dt_s."""
+def from_profile(
+    distance_m, elevation_m, speed_m_s, dt_s: float, n_samples: int, start_m=None
+) -> RoadSignal:
+    """A measured profile z(x) (elevation vs distance, m) driven at constant speed u (m/s).
+
+    Samples q_k = z(x_0 + k dt u), k = 0 .. n_samples - 1, by linear interpolation between the
+    profile's points (`jnp.interp`; x_0 = `start_m`, default the profile's first distance), then
+    the least-squares straight line through (k, q_k) is removed and the result shifted to q_0 = 0:
+
+        q_k <- q_k - q_0 - s k,   s = sum (k - kbar)(q_k - qbar) / sum (k - kbar)^2.
+
+    Why: a constant grade moves body and wheel together and is no vertical excitation of the
+    suspension (a quarter car has no pitch), while a measured elevation carries offsets and
+    grades; and q_0 = 0 starts the run at its static equilibrium (`suspension.initial_state`).
+    `speed_m_s` and `start_m` may be traced (vmapped over windows, differentiated); the profile
+    is held as a constant. A query past the profile's ends takes its end value (`jnp.interp`):
+    `atid_jax.road_profiles` checks on the host that every window lies inside the profile.
+    """
     distance_m = jnp.asarray(distance_m, dtype=jnp.float64)
     elevation_m = jnp.asarray(elevation_m, dtype=jnp.float64)
-    duration = float(distance_m[-1] - distance_m[0]) / speed_m_s
-    t = jnp.arange(int(duration / dt_s) + 1) * dt_s
-    q = jnp.interp(distance_m[0] + t * speed_m_s, distance_m, elevation_m)
-    return RoadSignal(q - q[0], dt_s)
+    x0 = distance_m[0] if start_m is None else start_m
+    k = jnp.arange(n_samples, dtype=jnp.float64)
+    q = jnp.interp(x0 + k * (dt_s * speed_m_s), distance_m, elevation_m)
+    kc = k - jnp.mean(k)
+    slope = jnp.sum(kc * (q - jnp.mean(q))) / jnp.sum(kc * kc)
+    return RoadSignal(q - q[0] - slope * k, dt_s)

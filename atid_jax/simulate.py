@@ -31,7 +31,7 @@ from . import road as road_mod
 from .compiled import CompileCache
 from .engine import CHANNELS, EXPLICIT_METHODS, Integration, save_times
 from .errors import SolverError
-from .metrics import integration_metrics
+from .metrics import COMFORT_CHANNELS, comfort_metrics, integration_metrics
 from .params import Params, Solver
 from .suspension import evaluate, initial_state
 
@@ -136,7 +136,13 @@ def solve(
 
 
 def roads_for_seeds(p: Params, seeds: Array) -> road_mod.RoadSignal:
-    """A batch of roads, one per integer seed (reproducible bit for bit)."""
+    """A batch of roads, one per integer seed (reproducible bit for bit): the seeded ISO 8608
+    road, or with `road.profile_path` set, window k of that measured profile for seed k
+    (`atid_jax.road_profiles.profile_roads`; docs/roads.md)."""
+    if p.road.profile_path:
+        from .road_profiles import profile_roads
+
+        return profile_roads(p, seeds)
     dur = p.solver.duration_s
     return jax.vmap(lambda sd: road_mod.generate(jax.random.key(sd), p.road, dur))(seeds)
 
@@ -286,8 +292,8 @@ def check_run(run: Run, model: str, p: Params, what: str = "") -> None:
 
 
 class MonteCarloResult(NamedTuple):
-    metrics: dict[str, np.ndarray]  # per seed
-    run: Integration
+    metrics: dict[str, np.ndarray]  # per seed: `metrics.METRICS` (+ `metrics.COMFORT_METRICS`)
+    run: Integration  # run.series: the channels of `metrics.COMFORT_CHANNELS` (unless comfort=False)
     seeds: np.ndarray
     compile_s: float
     run_s: float
@@ -296,9 +302,9 @@ class MonteCarloResult(NamedTuple):
 _COMPILED = CompileCache()
 
 
-def _compiled_monte_carlo(model: str, p: Params, seeds: Array, exact: bool):
+def _compiled_monte_carlo(model: str, p: Params, seeds: Array, exact: bool, series: tuple[str, ...] = ()):
     """AOT-compiled `monte_carlo`, cached on everything that shapes the program (model,
-    static config, leaf shapes and dtypes, the devices the seeds are split over), so
+    static config, leaf shapes and dtypes, the series kept, the devices the seeds are split over), so
     parameter values never trigger a recompile. Returns (program, compile seconds; 0 reused).
 
     On one device this is `monte_carlo` itself. On several (`atid_jax.sharding`), `seeds` are
@@ -308,22 +314,27 @@ def _compiled_monte_carlo(model: str, p: Params, seeds: Array, exact: bool):
     multi = sharding.device_count() > 1
     devices = sharding.mesh_key() if multi else None
     key = (model, treedef, tuple(jnp.shape(x) for x in leaves),
-           tuple(jnp.result_type(x) for x in leaves), seeds.shape, exact, devices)
+           tuple(jnp.result_type(x) for x in leaves), seeds.shape, exact, tuple(series), devices)
 
     def build():
         if multi:
             per_device = sharding.shard_over_batch(
-                lambda q, sd: monte_carlo(model, q, sd, exact), batched_argnums=(1,)
+                lambda q, sd: monte_carlo(model, q, sd, exact, series), batched_argnums=(1,)
             )
             return jax.jit(per_device).lower(p, seeds).compile()
-        return monte_carlo.lower(model, p, seeds, exact).compile()
+        return monte_carlo.lower(model, p, seeds, exact, series).compile()
 
     return _COMPILED.get(key, build)
 
 
 def run_monte_carlo(model: str, p: Params, seeds=None, exact: bool = False,
-                    workers: int | None = None) -> MonteCarloResult:
+                    workers: int | None = None, comfort: bool = True) -> MonteCarloResult:
     """Compile (timed; 0 when reused), run (timed), check health, compute per-seed metrics.
+
+    comfort: also keep the time series of `metrics.COMFORT_CHANNELS` (2 x 8 bytes per output
+    sample and seed) and add `metrics.COMFORT_METRICS` (ISO 2631-1 Wk RMS and VDV of the body
+    acceleration, share of tyre contact loss; `metrics.comfort_metrics`); it leaves the other
+    metrics bit for bit unchanged. False: RMS and peak metrics only, no series kept.
 
     On one CPU device the seeds run as blocks of `sharding.ROW_BLOCK` on `workers` threads
     (default: the usable cores, `sharding.cpu_workers`; `sharding.map_row_blocks`), one
@@ -338,18 +349,25 @@ def run_monte_carlo(model: str, p: Params, seeds=None, exact: bool = False,
     if seeds is None:
         seeds = np.arange(p.solver.first_seed, p.solver.first_seed + p.solver.seeds)
     seeds_host = np.asarray(seeds).astype(np.uint32)
+    if p.road.profile_path:  # seed k drives window k: refuse missing windows before compiling
+        from .road_profiles import check_windows
+
+        check_windows(p, seeds_host)
     local_seeds, n_seeds = sharding.prepare_batch(jnp.asarray(seeds_host, dtype=jnp.uint32))
+    series = COMFORT_CHANNELS if comfort else ()
     if sharding.device_count() > 1:
-        compiled, compile_s = _compiled_monte_carlo(model, p, local_seeds, exact)
+        compiled, compile_s = _compiled_monte_carlo(model, p, local_seeds, exact, series)
         t1 = time.perf_counter()
         run = jax.block_until_ready(compiled(p, local_seeds))  # model and exact are baked in
     else:
         block = local_seeds[: sharding.ROW_BLOCK]
-        compiled, compile_s = _compiled_monte_carlo(model, p, block, exact)
+        compiled, compile_s = _compiled_monte_carlo(model, p, block, exact, series)
         t1 = time.perf_counter()
         run = jax.block_until_ready(sharding.map_row_blocks(lambda sd: compiled(p, sd), local_seeds, workers))
     t2 = time.perf_counter()
     run = sharding.finish_batch(run, n_seeds)
     check(run, model, p)
     m = {k: np.asarray(v) for k, v in integration_metrics(run).items()}
+    if comfort:
+        m.update({k: np.asarray(v) for k, v in comfort_metrics(run.series, p).items()})
     return MonteCarloResult(m, run, seeds_host, compile_s, t2 - t1)

@@ -69,6 +69,8 @@ __all__ = [
 
 RATIO_METRICS = ("rms_body_acc_m_s2", "rms_tire_load_N")
 FRF_CHANNELS = frf_mod.CHANNELS
+# series a sweep keeps: the characteristics' and the comfort measures' (today the same channels)
+_SWEEP_SERIES = FRF_CHANNELS + tuple(c for c in metrics_mod.COMFORT_CHANNELS if c not in FRF_CHANNELS)
 # sections whose leaves shape the road realisations or the compiled program: not sweepable
 _UNSWEEPABLE = {"road": "it defines the road realisations (compare roads with --set instead)",
                 "solver": "its fields are static settings of the compiled program"}
@@ -191,7 +193,7 @@ def sweep_program(model: str, pb: Params, roads) -> dict[str, Any]:
     rows = jax.tree_util.tree_map(lambda x: jnp.repeat(x, n_seeds, axis=0), eqx.filter(pb, eqx.is_array))
     p_rows = eqx.combine(rows, eqx.filter(pb, eqx.is_array, inverse=True))
     road_rows = jax.tree_util.tree_map(lambda x: jnp.tile(x, (n_values, 1)), roads)
-    run = engine.integrate(model, p_rows, road_rows, FRF_CHANNELS)
+    run = engine.integrate(model, p_rows, road_rows, _SWEEP_SERIES)
 
     def grid(x):
         return x.reshape((n_values, n_seeds) + x.shape[1:])
@@ -200,8 +202,10 @@ def sweep_program(model: str, pb: Params, roads) -> dict[str, Any]:
     for tree in (run.mean_square, run.peak):
         for v in tree.values():
             finite &= jnp.isfinite(v)
+    mets = metrics_mod.integration_metrics(run)
+    mets.update(metrics_mod.comfort_metrics(run.series, p_rows))  # per row: its own static tyre load
     return {
-        "metrics": {k: grid(v) for k, v in metrics_mod.integration_metrics(run).items()},
+        "metrics": {k: grid(v) for k, v in mets.items()},
         "channels": {k: grid(v) for k, v in run.series.items()},
         "status": grid(run.status),
         "t_reached_s": grid(run.t_reached_s),

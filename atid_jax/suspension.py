@@ -75,7 +75,7 @@ class Quantities(NamedTuple):
     suspension_travel_m: Array  # x_s - x_u
     active_force_N: Array  # axial equivalent of the delivered motor torque, G T_e
     actuator_speed_m_s: Array  # v_b - v_u (node relative to housing)
-    actuator_power_W: Array  # F_A (v_b - v_u), MODEL.md §5
+    actuator_power_W: Array  # motor power: F_A (v_b - v_u) ("parallel", MODEL.md §5); T_e w ("screw")
     motor_torque_Nm: Array
     motor_speed_rad_s: Array
     road_velocity_m_s: Array
@@ -173,7 +173,7 @@ def evaluate(
     dy = jnp.concatenate([jnp.stack([v_s, a_s, v_u, a_u, v_b, a_b]), act.rate])
     zd = v_b - v_u
     return dy, Quantities(
-        a_s, tire, x_s - x_u, act.active_force_N, zd, act.active_force_N * zd, act.motor_torque_Nm,
+        a_s, tire, x_s - x_u, act.active_force_N, zd, act.motor_power_W, act.motor_torque_Nm,
         act.motor_speed_rad_s, qdot, road_power + act.motor_power_W, damper_diss + act.dissipated_power_W,
     )
 
@@ -282,7 +282,7 @@ def _evaluate_reduced(model: str, t, y: Array, p: Params, road: RoadSignal) -> t
     damper_diss = tid.tuned_damping_Ns_m * (v_s - v_b) ** 2
     qdot = road.velocity(t)
     return dy, Quantities(
-        a_s, tire, x_s - x_u, act.active_force_N, zd, act.active_force_N * zd, act.motor_torque_Nm,
+        a_s, tire, x_s - x_u, act.active_force_N, zd, act.motor_power_W, act.motor_torque_Nm,
         act.motor_speed_rad_s, qdot, -tire * qdot + act.motor_power_W, damper_diss + act.dissipated_power_W,
     )
 

@@ -108,6 +108,18 @@ def record(problem: Problem, aux: dict, i: int, w: np.ndarray) -> dict:
     }
 
 
+def _with_gradient(rec: dict, problem: Problem, u, grad, lam_plus, margins) -> dict:
+    """`rec` with what the first-order check (`optimise.optimality`) needs: the iterate u, the
+    gradient of the augmented Lagrangian there (the loop's own), the multiplier estimates
+    lam+ = max(0, lam - rho (g - d)), the margins minus their targets, the relations' margins."""
+    slack = np.asarray(margins) - problem.safety
+    rel = [problem.constraints.index(c) for c in problem.analytic]
+    rec.update(u=[float(v) for v in u], lagrangian_gradient_u=[float(v) for v in grad],
+               multipliers=[float(v) for v in lam_plus], margins_minus_targets=[float(v) for v in slack],
+               relation_margins=[float(np.asarray(margins)[j]) for j in rel])
+    return rec
+
+
 def _nan_aux(_last, K: int, problem: Problem) -> dict:
     """A stand-in assessment (all NaN, not ok) for a batch whose evaluation raised."""
     n, m = problem.space.size, len(problem.constraints)
@@ -216,8 +228,12 @@ def run_loop(
             new["history"] = list(state["history"])
             new["records"] = {"initial": state["records"]["initial"], "best": list(state["records"]["best"]),
                               "closest": list(state["records"]["closest"])}
+            # multiplier estimates at u_k (the loop's update below; the first-order record)
+            lam_plus = np.maximum(0.0, state["lam"] - state["rho"] * (aux["margins"] - safety[None, :]))
             if k == 0:
-                new["records"]["initial"] = record(problem, aux, 0, weights[0])
+                new["records"]["initial"] = _with_gradient(record(problem, aux, 0, weights[0]), problem,
+                                                           state["u"][0], grads[0], lam_plus[0],
+                                                           aux["margins"][0])
                 if not ok.all():
                     bad = record(problem, aux, int(np.argmin(ok)), weights[0])
                     raise SolverError(
@@ -251,12 +267,16 @@ def run_loop(
                     new["closest_violation"][i] = viol[i]
                     new["closest_objective"][i] = objective[i]
                     new["closest_u"][i] = state["u"][i]
-                    new["records"]["closest"][i] = record(problem, aux, i, weights[i])
+                    new["records"]["closest"][i] = _with_gradient(
+                        record(problem, aux, i, weights[i]), problem, state["u"][i], grads[i], lam_plus[i],
+                        margins[i])
                 if feasible[i] and objective[i] < state["best_objective"][i]:
                     new["best_objective"][i] = objective[i]
                     new["best_iteration"][i] = k
                     new["best_u"][i] = state["u"][i]
-                    new["records"]["best"][i] = record(problem, aux, i, weights[i])
+                    new["records"]["best"][i] = _with_gradient(
+                        record(problem, aux, i, weights[i]), problem, state["u"][i], grads[i], lam_plus[i],
+                        margins[i])
                 new["lam"][i] = np.maximum(0.0, state["lam"][i] - state["rho"] * (margins[i] - safety))
                 new["u_prev"][i] = state["u"][i]
             u_next, opt_next = update(jnp.asarray(grads), opt_state, jnp.asarray(state["u"]), jnp.asarray(ok))
@@ -274,6 +294,11 @@ def run_loop(
                 if np.any(viol > 0.9 * np.nan_to_num(pv, nan=np.inf)) and np.any(viol > 0):
                     new["rho"] = min(state["rho"] * s.constraints.penalty_growth, s.constraints.penalty_max)
             one = lambda a: (_f(a[0]) if K == 1 else [_f(v) for v in a])
+            # a refused evaluation (failed solve, non-finite value, raised) leaves no number in the history
+            objective = np.where(ok, objective, np.nan)
+            L = np.where(ok, L, np.nan)
+            margins = np.where(ok[:, None], margins, np.nan)
+            viol = np.where(ok, viol, np.nan)
             x_eval = np.asarray(problem.space.to_physical(state["u"]))
             new["history"].append({
                 "iteration": k,

@@ -34,6 +34,7 @@ import numpy as np
 from jax import Array
 
 from atid_jax import engine, sharding
+from atid_jax.errors import ConfigError
 from atid_jax.linear import exact_rms, state_space
 from atid_jax.params import Params
 from atid_jax.simulate import roads_for_seeds, solve
@@ -138,6 +139,11 @@ class Problem:
             self.roads = _shard_seeds(self.roads)
             self.validation_roads = _shard_seeds(self.validation_roads)
         else:  # the exact solution does not depend on the road realisation
+            if s.params.road.profile_path:
+                raise ConfigError(
+                    f"{s.path}: optimise.engine = 'exact' with road.profile_path = {s.params.road.profile_path!r}: "
+                    "the exact solution is for the ISO 8608 random road; use optimise.engine = 'time' to "
+                    "drive a measured profile")
             self.roads = self.validation_roads = None
         # forward mode (jacfwd) pushes one tangent per design variable through the lockstep
         # engine; reverse mode (value_and_grad) one checkpointed backward sweep through diffrax

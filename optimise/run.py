@@ -22,7 +22,7 @@ import numpy as np
 
 import atid_jax  # noqa: F401  (float64)
 from atid_jax import frf
-from atid_jax.commands._common import config_warnings_as_lines, one_line_errors
+from atid_jax.commands._common import add_road_args, config_warnings_as_lines, one_line_errors
 from atid_jax.errors import AtidError, ConfigError
 from atid_jax.files import write_json_atomic
 from atid_jax.params import as_dict
@@ -31,6 +31,7 @@ from atid_jax.provenance import versions
 from . import plots
 from .design import derived
 from .loop import record, run_loop
+from .optimality import first_order
 from .problem import Problem
 from .settings import CONSTRAINTS, OBJECTIVE_TERMS, Settings, load_settings
 
@@ -56,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="single design (default) or the Pareto front over [pareto].weights")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="TABLE.KEY=VALUE",
                    help="override a config value, e.g. --set optimiser.iterations=5 (repeatable)")
+    add_road_args(p)  # --road-class, --speed-kmh, --road-profile, ...: shorthands for --set road.KEY=VALUE
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -163,6 +165,19 @@ def _describe(s: Settings, problem: Problem) -> dict:
     }
 
 
+def _first_order(problem: Problem, initial: dict, optimum: dict, feasible: bool) -> dict | None:
+    """`optimise.optimality.first_order` of the reported optimum, from the gradient the loop
+    evaluated there; the declared relations' Jacobian (analytic, no simulation) only where one
+    of them is active."""
+    spec = problem.s.optimiser
+    jac = None
+    if problem.analytic:
+        f = jax.jit(jax.jacfwd(problem.analytic_margins))
+        jac = lambda u: np.asarray(f(jnp.asarray(u), problem.base))  # noqa: E731
+    return first_order(initial, optimum, feasible, spec.convergence_tolerance, spec.active_margin, jac,
+                       problem.constraints)
+
+
 def _save(fig, path: Path, figures: list) -> None:
     from atid_jax.plots import save_figure
 
@@ -233,8 +248,11 @@ def optimise(
         status = ("optimum" if found[0] else
                   "no iterate met every constraint target; least-violating iterate reported")
         margins_ok = all(v is not None and v >= 0 for v in opt["constraints"].values())
+        opt["first_order"] = _first_order(problem, initial_train, chosen[0], bool(found[0]))
+        converged = bool(opt["first_order"] and opt["first_order"]["converged"])
         result.update({
             "status": status,
+            "converged": converged,
             "initial": init,
             "optimum": opt,
             "improvement": {
@@ -246,6 +264,7 @@ def optimise(
                 "objective_improved": opt["objective"] < init["objective"],
                 "validation_objective_improved": opt["validation_objective"] < init["validation_objective"],
                 "all_constraint_margins_nonnegative": margins_ok,
+                "converged": converged,
                 "all_validation_margins_nonnegative": all(
                     v is not None and v >= 0 for v in opt["validation_constraints"].values()),
             },
@@ -346,6 +365,12 @@ def _summary(result: dict, out: Path) -> str:
             lines.append(f"  {k:28s} {i['design'][k]:.4g} -> {o['design'][k]:.4g}")
         worst = min(o["constraints"].items(), key=lambda kv: kv[1] if kv[1] is not None else -1e9)
         lines.append(f"  tightest constraint: {worst[0]} margin {worst[1]:.3g}")
+        fo = o.get("first_order")
+        if fo:
+            lines.append(f"  first-order check: |projected gradient| {fo['projected_gradient_norm']:.3g} "
+                         f"({fo['relative_projected_gradient']:.3g} of the initial), complementarity "
+                         f"{fo['complementarity']:.3g}: {'converged' if fo['converged'] else 'NOT converged'} "
+                         f"(tolerance {fo['tolerance']:g})")
     else:
         lines.append(f"Pareto front of {len(result['front'])} designs: {result['extent']}")
     lines.append(f"  wrote {out / RESULT_NAME} ({result['timing']['total_s']:.0f} s)")

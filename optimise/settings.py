@@ -15,7 +15,13 @@ Later files (``--config`` repeated) are overlays: any subset of the model sectio
 override the model config after the first file's own, and of the optimiser's tables, merged key
 by key (`atid_jax.config.merge_overlay`), later files winning; ``--set`` applies last.
 
-Every error is a `ConfigError` naming the file, the key, the value and what was expected.
+Each table is a frozen dataclass whose fields carry their `atid_jax.params.Rule` (`OptimiseTable`,
+`ObjectiveTable`, `ConstraintsSpec`, `LimitsTable`, `RelationsTable`, `Flywheel`, `Preload`,
+`OptimiserSpec`, `ParetoSpec`, and `DesignTable` for each design variable), validated by
+`atid_jax.config.check_table`, the code path of the model config. A key whose default is another
+value (the base config's seeds, the learning rate, the motor's torque) is `optional` there and
+filled in here; relations between keys are checked after. Every error is a `ConfigError` naming
+the file, the key, the value and what was expected.
 """
 
 from __future__ import annotations
@@ -30,9 +36,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from atid_jax.config import check_field, from_dict, merge_overlay, read_toml
+from atid_jax.config import check_field, check_table, from_dict, merge_overlay, read_toml, rules_of, setting
 from atid_jax.errors import ConfigError, ConfigWarning
-from atid_jax.params import SECTIONS, Params, rule_of
+from atid_jax.params import SECTIONS, Params, Rule, rule_of
 from atid_jax.simulate import EXPLICIT_METHODS
 
 __all__ = [
@@ -43,6 +49,11 @@ __all__ = [
     "OptimiserSpec",
     "ParetoSpec",
     "Settings",
+    "OptimiseTable",
+    "ObjectiveTable",
+    "DesignTable",
+    "LimitsTable",
+    "RelationsTable",
     "load_settings",
     "CONSTRAINTS",
     "OBJECTIVE_TERMS",
@@ -70,11 +81,78 @@ CONSTRAINTS: dict[str, tuple[str, bool]] = {
                        ">= min_damping_ratio", False),
 }
 
-_OPT_KEYS = {
-    "base", "model", "engine", "out", "seeds", "first_seed", "validation_seeds",
-    "validation_first_seed", "validation_duration_s",
-}
 _NON_MODEL = {"optimise", "design", "objective", "constraints", "relations", "optimiser", "pareto"}
+MODELS = ("linear", "sf", "pf")
+ENGINES = ("time", "exact")
+
+
+def _positive(default=None, high=None, unit=""):
+    """A float > 0 (<= high), with its default (None: required, or filled in by the loader)."""
+    return setting(Rule("float", 0.0, high, low_open=True, unit=unit, default=default,
+                        optional=default is None))
+
+
+def _nonneg(default, high=None, unit=""):
+    return setting(Rule("float", 0.0, high, unit=unit, default=default))
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimiseTable:
+    """[optimise]; a key left out whose default is another value is None here (`load_settings`
+    fills it in: seeds and first_seed from the base config's [solver], engine "exact" for the
+    linear model else "time", out "runs/<file stem>", validation_seeds as many as seeds,
+    validation_duration_s the base config's duration_s)."""
+
+    base: str = setting(Rule("str", default="paper.toml"))  # relative to the file that names it
+    model: str = setting(Rule("str", choices=MODELS, default="sf"))
+    engine: str | None = setting(Rule("str", choices=ENGINES, optional=True))
+    out: str | None = setting(Rule("str", optional=True))
+    seeds: int | None = setting(Rule("int", 1, optional=True))
+    first_seed: int | None = setting(Rule("int", 0, optional=True))
+    validation_seeds: int | None = setting(Rule("int", 1, optional=True))
+    validation_first_seed: int = setting(Rule("int", 0, default=1_000_000))
+    validation_duration_s: float | None = setting(Rule("float", 0.0, low_open=True, unit="s", optional=True))
+
+
+@dataclasses.dataclass(frozen=True)
+class ObjectiveTable:
+    """[objective]: the weight of each normalised cost term (`OBJECTIVE_TERMS`, same order)."""
+
+    body_acc: float = _nonneg(0.0)
+    tire_load: float = _nonneg(0.0)
+    power: float = _nonneg(0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignTable:
+    """One [design."section.field"] table: the box, the scale, the start and the switch of the
+    variable (init, left out: the base config's value)."""
+
+    low: float = setting(Rule("float"))
+    high: float = setting(Rule("float"))
+    scale: str = setting(Rule("str", choices=("log", "linear"), default="log"))
+    init: float | None = setting(Rule("float", optional=True))
+    enabled: bool = setting(Rule("bool", default=True))
+
+
+@dataclasses.dataclass(frozen=True)
+class LimitsTable:
+    """[constraints.limits] (physical units); the motor's three default to the base config's motor."""
+
+    motor_peak_torque_Nm: float | None = _positive(unit="N·m")
+    motor_rms_torque_Nm: float | None = _positive(unit="N·m")
+    motor_speed_rad_s: float | None = _positive(unit="rad/s")
+    motor_power_W: float = _positive(400.0, unit="W")
+    working_space_m: float = _positive(0.05, unit="m")
+    min_damping_ratio: float = _positive(0.1)
+
+
+@dataclasses.dataclass(frozen=True)
+class RelationsTable:
+    """[relations]: the sub-tables of the declared couplings (`Flywheel`, `Preload`)."""
+
+    flywheel: dict | None = setting(Rule("table", optional=True))
+    preload: dict | None = setting(Rule("table", optional=True))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,11 +184,12 @@ class Variable:
 class Flywheel:
     """Flywheel sizing: keeping the inertance b at lead P needs J_total = b (P / 2 pi)^2."""
 
-    shape_factor: float  # J = shape_factor * m * R^2 (solid disc 0.5, thin ring 1.0)
-    radius_m: float
-    min_inertia_kgm2: float
-    mass_limit_kg: float
-    on_unsprung_mass: bool  # the flywheel turns in the housing on the wheel: its mass is unsprung
+    shape_factor: float = _positive(0.5, 1.0)  # J = shape_factor * m * R^2 (solid disc 0.5, thin ring 1.0)
+    radius_m: float = _positive(0.04, unit="m")
+    min_inertia_kgm2: float = _nonneg(1e-5, unit="kg·m²")
+    mass_limit_kg: float = _positive(2.5, unit="kg")
+    # the flywheel turns in the housing on the wheel: its mass is unsprung
+    on_unsprung_mass: bool = setting(Rule("bool", default=True))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -124,23 +203,25 @@ class Preload:
     Minimum Coulomb torque:  T_c,min(eps, P) = T_c0 + T_p.
     """
 
-    free_play_m: float  # eps0
-    play_decay_N: float  # F_eps
-    base_friction_Nm: float  # T_c0
-    screw_diameter_m: float  # d0
-    torque_coefficient: float  # k0
+    free_play_m: float = _positive(2e-5, unit="m")  # eps0
+    play_decay_N: float = _positive(150.0, unit="N")  # F_eps
+    base_friction_Nm: float = _nonneg(0.05, unit="N·m")  # T_c0
+    screw_diameter_m: float = _positive(0.016, unit="m")  # d0
+    torque_coefficient: float = _nonneg(0.05)  # k0
 
 
 @dataclasses.dataclass(frozen=True)
 class ConstraintsSpec:
-    method: str  # "augmented_lagrangian"
-    enabled: tuple[str, ...]
-    peak_sigma: float
-    safety_margin: float  # applied to the statistical constraints
-    limits: dict  # name -> limit value (physical units)
-    penalty: float  # rho of the augmented Lagrangian
-    penalty_growth: float
-    penalty_max: float
+    """[constraints] (its sub-table limits: `LimitsTable`)."""
+
+    method: str = setting(Rule("str", choices=("augmented_lagrangian",), default="augmented_lagrangian"))
+    enabled: tuple[str, ...] = setting(Rule("str_list", choices=tuple(CONSTRAINTS), default=tuple(CONSTRAINTS)))
+    peak_sigma: float = _positive(3.0)
+    safety_margin: float = _nonneg(0.05, 0.5)  # applied to the statistical constraints
+    limits: dict = setting(Rule("table", optional=True))  # name -> limit value (physical units)
+    penalty: float = _positive(20.0)  # rho of the augmented Lagrangian
+    penalty_growth: float = setting(Rule("float", 1.0, default=1.0))
+    penalty_max: float = _positive(1e4)
 
 
 GRADIENT_MODES = ("forward", "reverse")  # how the objective is differentiated (docs/optimisation.md)
@@ -152,23 +233,39 @@ GRADIENT_RTOL = {"forward": 1e-7, "reverse": 1e-8}
 
 @dataclasses.dataclass(frozen=True)
 class OptimiserSpec:
-    method: str  # optax optimiser name
-    learning_rate: float  # in normalised coordinates (fraction of each box per step)
-    beta1: float  # first-moment decay (momentum)
-    beta2: float  # second-moment decay
-    eps: float  # Adam's epsilon, in units of the normalised gradient: |dL/du| << eps gives no step
-    final_learning_rate: float  # exponential decay to this value at the last iteration
-    iterations: int
-    checkpoint_every: int
-    max_refusals: int
-    gradient: str = "forward"  # "forward" (jacfwd, diffrax ForwardMode) or "reverse" (value_and_grad)
+    """[optimiser]."""
+
+    method: str = setting(Rule("str", choices=("adam", "adabelief", "sgd"), default="adam"))  # optax name
+    # in normalised coordinates (fraction of each box per step)
+    learning_rate: float = _positive(0.05, 1.0)
+    beta1: float = _nonneg(0.5, 0.999)  # first-moment decay (momentum)
+    beta2: float = _nonneg(0.8, 0.9999)  # second-moment decay
+    eps: float = _positive(1e-3)  # Adam's epsilon, in units of the normalised gradient: |dL/du| << eps gives no step
+    # exponential decay to this value at the last iteration (default: learning_rate, no decay)
+    final_learning_rate: float = _positive()
+    iterations: int = setting(Rule("int", 1, default=30))
+    checkpoint_every: int = setting(Rule("int", 1, default=2))
+    max_refusals: int = setting(Rule("int", 0, default=5))
+    # "forward" (jacfwd, diffrax ForwardMode) or "reverse" (value_and_grad); forward measured 3.3x
+    # faster per iteration (docs/optimisation.md)
+    gradient: str = setting(Rule("str", choices=GRADIENT_MODES, default="forward"))
+    # first-order check of the reported optimum (optimise.optimality, docs/optimisation.md §3):
+    # converged when |projected gradient| / its initial value and every |complementarity| are <= this
+    convergence_tolerance: float = setting(Rule("float", 0.0, 1.0, low_open=True, default=1e-2))
+    # a declared relation with margin <= this counts as active in that check (dimensionless margin)
+    active_margin: float = setting(Rule("float", 0.0, 0.5, default=1e-2))
 
 
 @dataclasses.dataclass(frozen=True)
 class ParetoSpec:
-    weights: tuple[tuple[float, ...], ...]  # one weight vector per front point (OBJECTIVE_TERMS order)
-    axes: tuple[str, str]  # the two objective terms on the front's axes
-    iterations: int
+    """[pareto] (iterations default: optimiser.iterations)."""
+
+    # one weight vector per front point (OBJECTIVE_TERMS order)
+    weights: tuple[tuple[float, ...], ...] = setting(Rule("float_lists", 0.0, default=(
+        (1.0, 0.0, 0.0), (0.75, 0.25, 0.0), (0.5, 0.5, 0.0), (0.25, 0.75, 0.0), (0.0, 1.0, 0.0))))
+    # the two objective terms on the front's axes
+    axes: tuple[str, str] = setting(Rule("str_list", choices=tuple(OBJECTIVE_TERMS), default=("body_acc", "tire_load")))
+    iterations: int = setting(Rule("int", 1, optional=True))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -226,41 +323,11 @@ def _fail(src: str, key: str, value: Any, expected: str) -> ConfigError:
     return ConfigError(f"{_where(src, key)}: {key} = {value!r}: expected {expected}")
 
 
-def _num(src, key, value, low=None, high=None, low_open=False, integer=False) -> float:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if integer:
-        ok = ok and isinstance(value, int)
-    if ok:
-        v = float(value)
-        ok = math.isfinite(v)
-        if ok and low is not None:
-            ok = v > low if low_open else v >= low
-        if ok and high is not None:
-            ok = v <= high
-    if not ok:
-        parts = ["an integer" if integer else "a finite number"]
-        if low is not None:
-            parts.append(("> " if low_open else ">= ") + f"{low:g}")
-        if high is not None:
-            parts.append(f"<= {high:g}")
-        raise _fail(src, key, value, " ".join(parts))
-    return int(value) if integer else float(value)
-
-
-def _table(src, raw, key) -> dict:
-    t = raw.get(key, {})
-    if not isinstance(t, dict):
-        raise _fail(src, f"[{key}]", t, "a table")
-    return t
-
-
-def _keys(src, table: dict, where: str, allowed) -> None:
-    for k in table:
-        if k not in allowed:
-            raise ConfigError(
-                f"{_where(src, f'{where}.{k}')}: unknown key {where}.{k}; expected one of "
-                f"{', '.join(sorted(allowed))}"
-            )
+def _load(src: str, cls: type, table: Any, sec: str) -> dict[str, Any]:
+    """The table `sec` of the config (None: left out) checked against the `Rule` of every field
+    of `cls` (`atid_jax.config.check_table`): its keys with their values or defaults."""
+    return check_table({} if table is None else table, rules_of(cls), sec, str(src),
+                       getattr(src, "origins", None))
 
 
 def _check_sections(src: str, raw: dict) -> None:
@@ -283,17 +350,15 @@ def _merge_model(src: str, base: dict, raw: dict) -> dict:
 
 
 def _variables(src: str, raw: dict, params: Params, model: str) -> tuple[Variable, ...]:
-    table = _table(src, raw, "design")
+    table = raw.get("design", {})
+    if not isinstance(table, dict):
+        raise ConfigError(f"{src}: [design] must be a table, got {table!r}")
     out = []
     for name, spec in table.items():
         where = f"design.{name}"
-        if not isinstance(spec, dict):
-            raise _fail(src, where, spec, "a table { low, high, scale, init, enabled }")
-        _keys(src, spec, where, {"low", "high", "scale", "init", "enabled"})
         at = _where(src, where)  # the file that set this variable
-        enabled = spec.get("enabled", True)
-        if not isinstance(enabled, bool):
-            raise _fail(src, where + ".enabled", enabled, "true or false")
+        spec = _load(src, DesignTable, spec, where)
+        enabled = spec["enabled"]
         if name.count(".") != 1:
             raise ConfigError(
                 f"{at}: [design] key {name!r}: expected \"section.field\", e.g. \"screw.lead_m\""
@@ -311,18 +376,14 @@ def _variables(src: str, raw: dict, params: Params, model: str) -> tuple[Variabl
             )
         if sec in ("screw",) and model == "linear" and fld != "lead_m":
             raise ConfigError(f"{at}: design variable {name!r} has no effect in the linear model")
-        scale = spec.get("scale", "log")
-        if scale not in ("log", "linear"):
-            raise _fail(src, where + ".scale", scale, "'log' or 'linear'")
-        log = scale == "log"
-        low = _num(src, where + ".low", spec.get("low"), 0.0 if log else None, low_open=log)
-        high = _num(src, where + ".high", spec.get("high"))
+        scale, low, high = spec["scale"], spec["low"], spec["high"]
+        if scale == "log" and not low > 0.0:
+            raise _fail(src, where + ".low", low, "a finite number > 0 (scale = 'log')")
         if not high > low:
             raise _fail(src, where + ".high", high, f"> low = {low:g}")
         if rule.low is not None and low < rule.low:
             raise _fail(src, where + ".low", low, f"a value allowed for {name} ({rule.expected()})")
-        init = spec.get("init", float(getattr(getattr(params, sec), fld)))
-        init = _num(src, where + ".init", init)
+        init = spec["init"] if spec["init"] is not None else float(getattr(getattr(params, sec), fld))
         if not low <= init <= high:
             raise _fail(src, where + ".init", init, f"inside [low, high] = [{low:g}, {high:g}]")
         out.append(Variable(name, low, high, scale, init))
@@ -337,9 +398,7 @@ def _is_static(sec: str, fld: str) -> bool:
     return bool(f.metadata.get("static", False)) or f.metadata["rule"].kind != "float"
 
 
-def _seeds(src, key, n, first) -> tuple[int, ...]:
-    n = _num(src, f"optimise.{key}", n, 1, integer=True)
-    first = _num(src, f"optimise.{key.replace('seeds', 'first_seed')}", first, 0, integer=True)
+def _seeds(n: int, first: int) -> tuple[int, ...]:
     return tuple(range(first, first + n))
 
 
@@ -379,38 +438,36 @@ def load_settings(path: str | Path | Sequence[str | Path], overrides: dict | Non
         for k in [k for k in origins if k == key or k.startswith(key + ".")]:
             del origins[k]  # set by --set: messages name the config (as without overlays)
     src = _Source(" + ".join(str(p) for p in paths), origins)
-    opt = _table(src, raw, "optimise")
-    _keys(src, opt, "optimise", _OPT_KEYS)
-    base_name = opt.get("base", "paper.toml")
+    opt = _load(src, OptimiseTable, raw.get("optimise"), "optimise")
+    base_name = opt["base"]
     base_dir = Path(origins.get("optimise.base", path)).parent  # relative to the file that names it
     base_path = (base_dir / base_name) if not Path(base_name).is_absolute() else Path(base_name)
     base = read_toml(base_path)
     merged = _merge_model(src, base, raw)
     params = from_dict(merged, source=f"{src} (over {base_path})", origins=origins)
 
-    model = opt.get("model", "sf")
-    if model not in ("linear", "sf", "pf"):
-        raise _fail(src, "optimise.model", model, "'linear', 'sf' or 'pf'")
-    engine = opt.get("engine", "exact" if model == "linear" else "time")
-    if engine not in ("time", "exact"):
-        raise _fail(src, "optimise.engine", engine, "'time' or 'exact'")
+    model = opt["model"]
+    engine = opt["engine"] or ("exact" if model == "linear" else "time")
     if engine == "exact" and model != "linear":
         raise ConfigError(f"{src}: optimise.engine = 'exact' needs optimise.model = 'linear' (got {model!r})")
-    out = opt.get("out", "runs/" + path.stem)
-    if not isinstance(out, str) or not out:
+    out = opt["out"] if opt["out"] is not None else "runs/" + path.stem
+    if not out:
         raise _fail(src, "optimise.out", out, "a folder path")
 
-    seeds = _seeds(src, "seeds", opt.get("seeds", params.solver.seeds),
-                   opt.get("first_seed", params.solver.first_seed))
-    vseeds = _seeds(src, "validation_seeds", opt.get("validation_seeds", len(seeds)),
-                    opt.get("validation_first_seed", 1_000_000))
+    def given(key: str, default: Any) -> Any:
+        return default if opt[key] is None else opt[key]
+
+    seeds = _seeds(given("seeds", params.solver.seeds), given("first_seed", params.solver.first_seed))
+    vseeds = _seeds(given("validation_seeds", len(seeds)), opt["validation_first_seed"])
     if set(seeds) & set(vseeds):
         raise ConfigError(
             f"{src}: the validation seeds {vseeds[0]}..{vseeds[-1]} overlap the optimisation seeds "
             f"{seeds[0]}..{seeds[-1]}: validation must use roads never seen by the optimiser"
         )
-    vdur = opt.get("validation_duration_s", params.solver.duration_s)
-    vdur = _num(src, "optimise.validation_duration_s", vdur, params.solver.transient_s, low_open=True)
+    vdur = given("validation_duration_s", params.solver.duration_s)
+    if not vdur > params.solver.transient_s:
+        raise _fail(src, "optimise.validation_duration_s", vdur,
+                    f"a finite number > solver.transient_s = {params.solver.transient_s:g} s")
     vmerged = copy.deepcopy(merged)
     vmerged["solver"]["duration_s"] = vdur
     vparams = from_dict(vmerged, source=f"{src} (validation)", origins=origins)
@@ -426,18 +483,16 @@ def load_settings(path: str | Path | Sequence[str | Path], overrides: dict | Non
 
     variables = _variables(src, raw, params, model)
 
-    obj = _table(src, raw, "objective")
-    _keys(src, obj, "objective", set(OBJECTIVE_TERMS))
-    weights = tuple(_num(src, f"objective.{k}", obj.get(k, 0.0), 0.0) for k in OBJECTIVE_TERMS)
+    obj = _load(src, ObjectiveTable, raw.get("objective"), "objective")
+    weights = tuple(obj[k] for k in OBJECTIVE_TERMS)
     if sum(weights) <= 0:
         raise ConfigError(f"{src}: [objective] weights are all zero; give at least one positive weight")
 
     constraints = _constraints(src, raw, params)
-    rel = _table(src, raw, "relations")
-    _keys(src, rel, "relations", {"flywheel", "preload"})
-    flywheel = _flywheel(src, _table(src, rel, "flywheel"))
-    preload = _preload(src, _table(src, rel, "preload"))
-    optimiser = _optimiser(src, _table(src, raw, "optimiser"))
+    rel = _load(src, RelationsTable, raw.get("relations"), "relations")
+    flywheel = Flywheel(**_load(src, Flywheel, rel["flywheel"], "relations.flywheel"))
+    preload = Preload(**_load(src, Preload, rel["preload"], "relations.preload"))
+    optimiser = _optimiser(src, raw.get("optimiser"))
     if engine == "time" and optimiser.gradient == "forward" and params.solver.method not in EXPLICIT_METHODS:
         # the lockstep engine's implicit step solves its stages with a custom-VJP root finder,
         # which has no forward-mode derivative
@@ -453,7 +508,7 @@ def load_settings(path: str | Path | Sequence[str | Path], overrides: dict | Non
             f"the tangent of an explicit solve is not error-controlled, and this mode's gradients are "
             f"within 1 % of central differences only at rtol <= {limit:g} (benchmarks/gradient_check.py)"
         ), stacklevel=2)
-    pareto = _pareto(src, _table(src, raw, "pareto"), optimiser)
+    pareto = _pareto(src, raw.get("pareto"), optimiser)
     return Settings(
         str(path), raw, params, model, engine, out, variables, weights, constraints, flywheel, preload,
         optimiser, pareto, seeds, vseeds, vparams, tuple(str(p) for p in paths[1:]),
@@ -461,109 +516,40 @@ def load_settings(path: str | Path | Sequence[str | Path], overrides: dict | Non
 
 
 def _constraints(src, raw, params: Params) -> ConstraintsSpec:
-    t = _table(src, raw, "constraints")
-    _keys(src, t, "constraints", {"method", "enabled", "peak_sigma", "safety_margin", "limits", "penalty",
-                                  "penalty_growth", "penalty_max"})
-    method = t.get("method", "augmented_lagrangian")
-    if method != "augmented_lagrangian":
-        raise _fail(src, "constraints.method", method, "'augmented_lagrangian'")
-    enabled = t.get("enabled", list(CONSTRAINTS))
-    if not isinstance(enabled, list) or any(e not in CONSTRAINTS for e in enabled):
-        raise _fail(src, "constraints.enabled", enabled, "a list of: " + ", ".join(CONSTRAINTS))
-    limits_raw = t.get("limits", {})
+    c = _load(src, ConstraintsSpec, raw.get("constraints"), "constraints")
     m = params.motor
-    defaults = {
+    defaults = {  # of the limits the motor sets
         "motor_peak_torque_Nm": float(m.peak_torque_Nm),
         "motor_rms_torque_Nm": float(m.rated_torque_Nm),
         "motor_speed_rad_s": float(m.rated_speed_rpm) * 2 * math.pi / 60,
-        "motor_power_W": 400.0,
-        "working_space_m": 0.05,
-        "min_damping_ratio": 0.1,
     }
-    _keys(src, limits_raw, "constraints.limits", set(defaults))
-    limits = {k: _num(src, f"constraints.limits.{k}", limits_raw.get(k, v), 0.0, low_open=True)
-              for k, v in defaults.items()}
-    return ConstraintsSpec(
-        method,
-        tuple(dict.fromkeys(enabled)),
-        _num(src, "constraints.peak_sigma", t.get("peak_sigma", 3.0), 0.0, low_open=True),
-        _num(src, "constraints.safety_margin", t.get("safety_margin", 0.05), 0.0, 0.5),
-        limits,
-        _num(src, "constraints.penalty", t.get("penalty", 20.0), 0.0, low_open=True),
-        _num(src, "constraints.penalty_growth", t.get("penalty_growth", 1.0), 1.0),
-        _num(src, "constraints.penalty_max", t.get("penalty_max", 1e4), 0.0, low_open=True),
-    )
-
-
-def _flywheel(src, t) -> Flywheel:
-    _keys(src, t, "relations.flywheel",
-          {"shape_factor", "radius_m", "min_inertia_kgm2", "mass_limit_kg", "on_unsprung_mass"})
-    on = t.get("on_unsprung_mass", True)
-    if not isinstance(on, bool):
-        raise _fail(src, "relations.flywheel.on_unsprung_mass", on, "true or false")
-    return Flywheel(
-        _num(src, "relations.flywheel.shape_factor", t.get("shape_factor", 0.5), 0.0, 1.0, low_open=True),
-        _num(src, "relations.flywheel.radius_m", t.get("radius_m", 0.04), 0.0, low_open=True),
-        _num(src, "relations.flywheel.min_inertia_kgm2", t.get("min_inertia_kgm2", 1e-5), 0.0),
-        _num(src, "relations.flywheel.mass_limit_kg", t.get("mass_limit_kg", 2.5), 0.0, low_open=True),
-        on,
-    )
-
-
-def _preload(src, t) -> Preload:
-    w = "relations.preload"
-    _keys(src, t, w, {"free_play_m", "play_decay_N", "base_friction_Nm", "screw_diameter_m",
-                      "torque_coefficient"})
-    return Preload(
-        _num(src, w + ".free_play_m", t.get("free_play_m", 2e-5), 0.0, low_open=True),
-        _num(src, w + ".play_decay_N", t.get("play_decay_N", 150.0), 0.0, low_open=True),
-        _num(src, w + ".base_friction_Nm", t.get("base_friction_Nm", 0.05), 0.0),
-        _num(src, w + ".screw_diameter_m", t.get("screw_diameter_m", 0.016), 0.0, low_open=True),
-        _num(src, w + ".torque_coefficient", t.get("torque_coefficient", 0.05), 0.0),
-    )
+    limits = _load(src, LimitsTable, c["limits"], "constraints.limits")
+    limits = {k: defaults[k] if v is None else v for k, v in limits.items()}
+    return ConstraintsSpec(**{**c, "enabled": tuple(dict.fromkeys(c["enabled"])), "limits": limits})
 
 
 def _optimiser(src, t) -> OptimiserSpec:
-    w = "optimiser"
-    _keys(src, t, w, {"method", "learning_rate", "final_learning_rate", "iterations", "checkpoint_every",
-                      "max_refusals", "beta1", "beta2", "eps", "gradient"})
-    method = t.get("method", "adam")
-    if method not in ("adam", "adabelief", "sgd"):
-        raise _fail(src, w + ".method", method, "'adam', 'adabelief' or 'sgd'")
-    gradient = t.get("gradient", "forward")  # measured 3.3x faster per iteration (docs/optimisation.md)
-    if gradient not in GRADIENT_MODES:
-        raise _fail(src, w + ".gradient", gradient, " or ".join(repr(g) for g in GRADIENT_MODES))
-    lr = _num(src, w + ".learning_rate", t.get("learning_rate", 0.05), 0.0, 1.0, low_open=True)
-    return OptimiserSpec(
-        method,
-        lr,
-        _num(src, w + ".beta1", t.get("beta1", 0.5), 0.0, 0.999),
-        _num(src, w + ".beta2", t.get("beta2", 0.8), 0.0, 0.9999),
-        _num(src, w + ".eps", t.get("eps", 1e-3), 0.0, low_open=True),
-        _num(src, w + ".final_learning_rate", t.get("final_learning_rate", lr), 0.0, lr, low_open=True),
-        _num(src, w + ".iterations", t.get("iterations", 30), 1, integer=True),
-        _num(src, w + ".checkpoint_every", t.get("checkpoint_every", 2), 1, integer=True),
-        _num(src, w + ".max_refusals", t.get("max_refusals", 5), 0, integer=True),
-        gradient,
-    )
+    o = _load(src, OptimiserSpec, t, "optimiser")
+    lr = o["learning_rate"]
+    if o["final_learning_rate"] is None:
+        o["final_learning_rate"] = lr
+    elif o["final_learning_rate"] > lr:
+        raise _fail(src, "optimiser.final_learning_rate", o["final_learning_rate"],
+                    f"a finite number > 0 and <= optimiser.learning_rate = {lr:g}")
+    return OptimiserSpec(**o)
 
 
 def _pareto(src, t, opt: OptimiserSpec) -> ParetoSpec:
     w = "pareto"
-    _keys(src, t, w, {"weights", "axes", "iterations"})
-    weights = t.get("weights", [[1.0, 0.0, 0.0], [0.75, 0.25, 0.0], [0.5, 0.5, 0.0], [0.25, 0.75, 0.0],
-                                [0.0, 1.0, 0.0]])
+    t = _load(src, ParetoSpec, t, w)
+    weights = t["weights"]
     n = len(OBJECTIVE_TERMS)
-    ok = isinstance(weights, list) and len(weights) >= 2 and all(
-        isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) and x >= 0 for x in v)
-        and sum(v) > 0 for v in weights
-    )
-    if not ok:
+    if not (len(weights) >= 2 and all(len(v) == n and sum(v) > 0 for v in weights)):
         raise _fail(src, w + ".weights", weights,
                     f"a list of >= 2 weight vectors of {n} non-negative numbers "
                     f"({', '.join(OBJECTIVE_TERMS)})")
-    axes = t.get("axes", ["body_acc", "tire_load"])
-    if not (isinstance(axes, list) and len(axes) == 2 and all(a in OBJECTIVE_TERMS for a in axes)):
-        raise _fail(src, w + ".axes", axes, "two of " + ", ".join(OBJECTIVE_TERMS))
-    its = _num(src, w + ".iterations", t.get("iterations", opt.iterations), 1, integer=True)
-    return ParetoSpec(tuple(tuple(float(x) for x in v) for v in weights), (axes[0], axes[1]), its)
+    axes = t["axes"]
+    if len(axes) != 2:
+        raise _fail(src, w + ".axes", list(axes), "two of " + ", ".join(OBJECTIVE_TERMS))
+    its = opt.iterations if t["iterations"] is None else t["iterations"]
+    return ParetoSpec(weights, (axes[0], axes[1]), its)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,9 @@ import atid_jax  # noqa: F401  (enables float64)
 from atid_jax.config import load_config
 
 REPO = Path(__file__).resolve().parents[1]
+# the compile cache shared by the test processes (xdist workers, the subprocesses some tests start)
+# and by later runs; JAX_COMPILATION_CACHE_DIR moves it (e.g. to time the suite on a cold cache)
+JAX_CACHE = Path(os.environ.get("JAX_COMPILATION_CACHE_DIR") or REPO / ".pytest_cache" / "jax")
 
 
 @pytest.fixture(scope="session")
@@ -21,6 +25,5 @@ def pytest_configure(config):
     # Share compiled XLA programs between test processes (xdist workers) and runs.
     import jax
 
-    cache = REPO / ".pytest_cache" / "jax"
-    jax.config.update("jax_compilation_cache_dir", str(cache))
+    jax.config.update("jax_compilation_cache_dir", str(JAX_CACHE))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)

@@ -53,12 +53,19 @@ def sf_program():
     return p, jax.jit(lambda q, r: engine.integrate("sf", q, r, series=("body_acc_m_s2",)))
 
 
+def _with_ks(p, ks):
+    """`p` with the contact stiffness batched over the rows, one value per row (both tests below
+    run this one program)."""
+    return eqx.tree_at(lambda q: q.screw.axial_stiffness_N_m, p, jnp.asarray(ks, dtype=jnp.float64))
+
+
 def test_permuting_the_rows_permutes_the_results_bit_for_bit(sf_program):
     p, run = sf_program
     seeds = jnp.asarray([3, 4, 5, 6], dtype=jnp.uint32)
     order = np.array([2, 0, 3, 1])
-    a = run(p, roads_for_seeds(p, seeds))
-    b = run(p, roads_for_seeds(p, seeds[order]))
+    q = _with_ks(p, [float(p.screw.axial_stiffness_N_m)] * 4)  # the same value on every row
+    a = run(q, roads_for_seeds(p, seeds))
+    b = run(q, roads_for_seeds(p, seeds[order]))
     for x, y in ((a.mean_square, b.mean_square), (a.peak, b.peak), (a.series, b.series)):
         for k in x:
             assert np.array_equal(np.asarray(x[k])[order], np.asarray(y[k])), k
@@ -70,9 +77,8 @@ def test_a_failed_row_leaves_the_others_untouched(sf_program):
     those of the healthy batch."""
     p, run = sf_program
     roads = roads_for_seeds(p, jnp.arange(4, dtype=jnp.uint32))
-    with_ks = lambda ks: eqx.tree_at(lambda q: q.screw.axial_stiffness_N_m, p, jnp.asarray(ks))
-    healthy = run(with_ks([1e8, 1e8, 1e8, 1e8]), roads)  # the same program: ks batched over the rows
-    sick = run(with_ks([1e8, 1e15, 1e8, 1e8]), roads)
+    healthy = run(_with_ks(p, [1e8, 1e8, 1e8, 1e8]), roads)  # the same program: ks batched over the rows
+    sick = run(_with_ks(p, [1e8, 1e15, 1e8, 1e8]), roads)
     status = np.asarray(sick.status)
     assert status[1] in (engine.STEP_COLLAPSE, engine.MAX_STEPS, engine.NON_FINITE)
     assert np.all(status[[0, 2, 3]] == engine.OK)
@@ -95,17 +101,26 @@ def test_a_road_window_gives_the_full_road_exactly():
         assert np.array_equal(np.asarray(full), np.asarray(part)), f
 
 
-def _program_bytes(duration_s: float, series=()) -> int:
-    """Working memory + outputs of the compiled engine program (its arguments, the road, apart)."""
-    p = load_config(overrides=[f"solver.duration_s={duration_s}", "solver.transient_s=0.5"])
+def _program_bytes(duration_s: float, series=(), model: str = "sf") -> int:
+    """Working memory + outputs of the compiled engine program (its arguments, the road, apart).
+
+    At SHORT's tolerances on 2 rows: the 1.5 s metrics-only sf program is the one
+    `test_engine_matches_a_diffrax_solve[sf-reduced]` compiles (the compilation cache serves it)."""
+    p = load_config(overrides=[*SHORT, f"solver.duration_s={duration_s}"])
     roads = roads_for_seeds(p, jnp.arange(2, dtype=jnp.uint32))
-    mem = jax.jit(lambda q, r: engine.integrate("sf", q, r, series)).lower(p, roads).compile().memory_analysis()
+    if series:
+        program = jax.jit(lambda q, r: engine.integrate(model, q, r, series))
+    else:  # written as in test_engine_matches_a_diffrax_solve: the same program
+        program = jax.jit(lambda q, r: engine.integrate(model, q, r))
+    mem = program.lower(p, roads).compile().memory_analysis()
     return int(mem.temp_size_in_bytes + mem.output_size_in_bytes)
 
 
 def test_metrics_only_memory_does_not_grow_with_the_duration():
-    """The carry holds no time series: the program's memory is the same for 2 s and 32 s (the
-    road itself, an argument, grows; nothing else). A kept time series does grow."""
-    assert _program_bytes(32.0) == _program_bytes(2.0)
-    with_series = _program_bytes(32.0, ("body_acc_m_s2",)) - _program_bytes(2.0, ("body_acc_m_s2",))
-    assert with_series >= 2 * 8 * 500 * 30  # 2 rows x 8 bytes x 500 Hz x 30 s more samples
+    """The carry holds no time series: the program's memory is the same for 1.5 s and 32 s (the
+    road itself, an argument, grows; nothing else). A kept time series does grow (the engine's
+    series buffer, checked on the linear model: its program compiles in a fraction of the sf's)."""
+    assert _program_bytes(32.0) == _program_bytes(1.5)
+    series = ("body_acc_m_s2",)
+    with_series = _program_bytes(32.0, series, "linear") - _program_bytes(1.5, series, "linear")
+    assert with_series >= 2 * 8 * 500 * 30  # 2 rows x 8 bytes x 500 Hz x 30.5 s more samples

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from .conftest import JAX_CACHE
+
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
@@ -26,6 +28,11 @@ def test_notebook_runs_at_small_size(name, monkeypatch):
     nb = nbformat.read(path, as_version=4)
     monkeypatch.setenv("ATID_NOTEBOOK_SCALE", "small")
     monkeypatch.setenv("TQDM_DISABLE", "1")
+    # the kernel shares the test session's compile cache: a program another test process (or an
+    # earlier run) compiled is loaded, not compiled again (the small size is tests/test_studies.py's,
+    # 2 seeds x 3 s with tsit5)
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(JAX_CACHE))
+    monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "2")
     client = nbclient.NotebookClient(
         nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}},
     )

@@ -70,18 +70,21 @@ def tiny(tmp_path, model="sf", design=None, **over):
     return load_settings(QUICK, ov)
 
 
-def _check_fd(problem: Problem, h: float = 1e-3, batched: bool = True) -> None:
-    """AD gradient of L vs central differences, variable by variable.
+def _at_the_check_point(problem: Problem):
+    """(u, lambda, rho, w, args) of the check: the initial design, every constraint's margin
+    entering L (weight ~ lambda)."""
+    return (problem.space.u0(), np.full(len(problem.constraints), 1.0), 1e-3, problem.weights(),
+            (problem.roads, problem.base))
+
+
+def _check_fd(problem: Problem, h: float = 1e-3, batched: bool = True, fd: np.ndarray | None = None) -> np.ndarray:
+    """AD gradient of L vs central differences, variable by variable; returns the differences.
 
     batched=True checks the optimiser's own compiled program (vmapped over designs);
     batched=False differentiates the single-design function (same code, no design batch).
+    fd: central differences of L already taken (`_central_differences`) at the same point.
     """
-    u = problem.space.u0()
-    m = len(problem.constraints)
-    lam = np.full(m, 1.0)  # every constraint's margin enters L (weight ~ lambda)
-    rho = 1e-3
-    w = problem.weights()
-    args = (problem.roads, problem.base)
+    u, lam, rho, w, args = _at_the_check_point(problem)
     if batched:
         vg = problem.compiled_value_and_grad(u[None], lam[None], rho, w)
         (L, aux), g = vg(jnp.asarray(u[None]), jnp.asarray(lam[None]), jnp.asarray(rho, dtype=jnp.float64),
@@ -97,31 +100,40 @@ def _check_fd(problem: Problem, h: float = 1e-3, batched: bool = True) -> None:
         g, ok = np.asarray(g), bool(aux["ok"])
     assert ok
     assert np.all(np.isfinite(g))
-
-    def lagrangian(aux_np, i):
-        gt = aux_np["margins"][i] - problem.safety
-        pen = np.sum(np.maximum(0.0, lam - rho * gt) ** 2 - lam**2) / (2 * rho)
-        return aux_np["objective"][i] + pen
-
-    fd = np.zeros_like(g)
-    for j in range(problem.space.size):
-        e = np.zeros_like(u)
-        e[j] = h
-        if batched:
-            aux2, _ = problem.run_forward(np.stack([u + e, u - e]), np.repeat(w, 2, axis=0), *args)
-        else:
-            one = jax.jit(problem.assess)
-            pair = [one(jnp.asarray(v), jnp.asarray(w[0]), *args) for v in (u + e, u - e)]
-            aux2 = {k: np.stack([np.asarray(a[k]) for a in pair]) for k in ("objective", "margins", "ok")}
-        aux2 = {k: np.asarray(v) for k, v in aux2.items() if k in ("objective", "margins", "ok")}
-        assert aux2["ok"].all()
-        fd[j] = (lagrangian(aux2, 0) - lagrangian(aux2, 1)) / (2 * h)
+    if fd is None:
+        fd = _central_differences(problem, h, batched)
     tol = 5e-4 * np.abs(fd) + 5e-5 * np.max(np.abs(fd))
     report = "\n".join(f"{n:28s} AD {a:+.8e} FD {b:+.8e}" for n, a, b in zip(problem.space.names, g, fd,
                                                                                strict=True))
     assert np.all(np.abs(g - fd) <= tol), report
     # every variable matters at this design (a zero gradient would make the check vacuous)
     assert np.all(np.abs(fd) > 1e-6), report
+    return fd
+
+
+def _central_differences(problem: Problem, h: float = 1e-3, batched: bool = True) -> np.ndarray:
+    """(L(u + h e_j) - L(u - h e_j)) / 2h for every design variable j, from the forward solves."""
+    u, lam, rho, w, args = _at_the_check_point(problem)
+
+    def lagrangian(aux_np, i):
+        gt = aux_np["margins"][i] - problem.safety
+        pen = np.sum(np.maximum(0.0, lam - rho * gt) ** 2 - lam**2) / (2 * rho)
+        return aux_np["objective"][i] + pen
+
+    fd = np.zeros_like(u)
+    one = jax.jit(problem.assess)
+    for j in range(problem.space.size):
+        e = np.zeros_like(u)
+        e[j] = h
+        if batched:
+            aux2, _ = problem.run_forward(np.stack([u + e, u - e]), np.repeat(w, 2, axis=0), *args)
+        else:
+            pair = [one(jnp.asarray(v), jnp.asarray(w[0]), *args) for v in (u + e, u - e)]
+            aux2 = {k: np.stack([np.asarray(a[k]) for a in pair]) for k in ("objective", "margins", "ok")}
+        aux2 = {k: np.asarray(v) for k, v in aux2.items() if k in ("objective", "margins", "ok")}
+        assert aux2["ok"].all()
+        fd[j] = (lagrangian(aux2, 0) - lagrangian(aux2, 1)) / (2 * h)
+    return fd
 
 
 @pytest.fixture(scope="module")
@@ -131,17 +143,28 @@ def sf_problem(tmp_path_factory):
                                                           "optimiser.checkpoint_every": 2}))
 
 
-def test_sf_gradient_matches_central_differences(sf_problem):
-    _check_fd(sf_problem)
+@pytest.fixture(scope="module")
+def sf_fd(sf_problem):
+    """Central differences of L through the forward-mode problem's own forward solves (the lockstep
+    engine), taken once for the two gradient modes' checks."""
+    return _central_differences(sf_problem)
 
 
-def test_sf_reverse_mode_gradient_equals_forward_mode_and_fd(sf_problem, tmp_path):
+def test_sf_gradient_matches_central_differences(sf_problem, sf_fd):
+    _check_fd(sf_problem, fd=sf_fd)
+
+
+def test_sf_reverse_mode_gradient_equals_forward_mode_and_fd(sf_problem, sf_fd, tmp_path):
     """[optimiser] gradient = "reverse" (value_and_grad, diffrax's checkpointed adjoint through
     `simulate.solve`) gives the gradient of the default forward mode (jacfwd through the lockstep
-    engine): two integrators, one vector field, the same derivative to solver tolerance."""
+    engine): two integrators, one vector field, the same derivative to solver tolerance.
+
+    Its FD reference is the engine's central differences (`sf_fd`, the other integrator's
+    primal, equal to this one's to 3e-8 below): the FD jitter of either primal (~1e-6 of a
+    component, the module docstring) is far inside the tolerance."""
     rev = Problem(tiny(tmp_path, **{"optimiser.gradient": "reverse"}))
     assert not rev.forward_mode and sf_problem.forward_mode
-    _check_fd(rev)
+    _check_fd(rev, fd=sf_fd)
     u = rev.space.u0()[None]
     lam = np.ones((1, len(rev.constraints)))
     args = (jnp.asarray(u), jnp.asarray(lam), jnp.asarray(1e-3, dtype=jnp.float64), jnp.asarray(rev.weights()))
@@ -149,9 +172,11 @@ def test_sf_reverse_mode_gradient_equals_forward_mode_and_fd(sf_problem, tmp_pat
     for pb in (sf_problem, rev):
         (val, _), g = pb.compiled_value_and_grad(*args)(*args, pb.roads, pb.base)
         grads.append((float(np.asarray(val)[0]), np.asarray(g)[0]))
-    # two integrators on one vector field, each with its own steps: the same primal to 1e-8 and
-    # the same gradient to 1e-4 (measured 6e-5: each is the derivative of its own discrete solve)
-    assert grads[0][0] == pytest.approx(grads[1][0], rel=1e-8)
+    # two integrators on one vector field, each with its own steps: the same primal to 3e-8
+    # (measured 1.2e-8 with the optimiser configs' screw routing, 2.8e-9 with the paper's
+    # parallel one, at rtol 1e-11 on class D) and the same gradient to 1e-4 (measured 6e-5: each
+    # is the derivative of its own discrete solve)
+    assert grads[0][0] == pytest.approx(grads[1][0], rel=3e-8)
     np.testing.assert_allclose(grads[1][1], grads[0][1], rtol=2e-4, atol=1e-6 * np.max(np.abs(grads[0][1])))
 
 

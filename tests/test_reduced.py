@@ -9,6 +9,8 @@ at a small size (2 seeds x 4 s); `python benchmarks/reduction.py` measures it at
 
 from __future__ import annotations
 
+import functools
+
 import diffrax as dfx
 import equinox as eqx
 import jax
@@ -89,9 +91,14 @@ def test_reduced_within_half_a_percent_of_resolved_at_the_paper_design_and_the_s
     assert np.all(steps_res > 3 * steps_red), (steps_res, steps_red)
 
 
+# one road of 4 s: the size of the comparisons with the exact reference and of the sticky-screw
+# run (one compiled program per model treatment for all of them)
+ONE_ROAD = ["solver.duration_s=4.0", "solver.transient_s=1.0", "solver.seeds=1"]
+
+
 def _against_exact(extra):
     """(exact, reduced, resolved) metrics on road seed 0, 4 s (the reference: true stick-slip)."""
-    over = ["solver.duration_s=4.0", "solver.transient_s=1.0", "solver.seeds=1", *extra]
+    over = [*ONE_ROAD, *extra]
     p = load_config(overrides=over)
     exact = {k: float(v) for k, v in per_seed_metrics(simulate_exact_seed("sf", p, 0, rtol=1e-7).channels).items()}
     red = {k: float(v[0]) for k, v in run_monte_carlo("sf", p).metrics.items()}
@@ -121,13 +128,27 @@ def test_where_resolved_and_reduced_part_the_reduced_model_is_the_closer_to_exac
             assert abs(red[k]) < 0.01 * abs(res[k]), (k, red[k], res[k])
 
 
-def _trajectory_states(model, p, duration=1.0):
-    road = jax.tree_util.tree_map(lambda a: a[0], roads_for_seeds(p, jnp.arange(1, dtype=jnp.uint32)))
+@functools.partial(jax.jit, static_argnums=0)
+def _trajectory_states(model, p, road, duration=1.0):
+    """400 states along `duration` s of `road` (diffrax tsit5). `p` is traced: one program per
+    model and static config, whatever the parameter values."""
     ts = jnp.linspace(0.05, duration, 400)
     sol = dfx.diffeqsolve(dfx.ODETerm(lambda t, y, a: su.evaluate(model, t, y, p, road)[0]), dfx.Tsit5(), 0.0,
                           duration, 1e-4, su.initial_state(model, p, road.elevation(0.0)), saveat=dfx.SaveAt(ts=ts),
                           stepsize_controller=dfx.PIDController(rtol=1e-8, atol=1e-10), max_steps=10**6)
     return sol.ys
+
+
+@jax.jit
+def _node_residuals(ys, p):
+    """(R(u), F_b) of the sf node balance at each state of `ys`, u from `node.solve_contact_argument`."""
+
+    def residual(y):
+        u, _ = node.solve_contact_argument(lambda u: su._node_terms(y, u, p)[0], su._contact_guess(y, p))
+        r, f_b, *_ = su._node_terms(y, u, p)
+        return r, f_b
+
+    return jax.vmap(residual)(ys)
 
 
 @pytest.mark.parametrize("extra", [[], ["control.r_kg=2500.0"], ["screw.clearance_m=1e-3"],
@@ -137,14 +158,8 @@ def test_the_node_balance_is_solved_to_round_off(extra):
     states along a trajectory (measured: 3e-5 N, 1e-8 of them, for the saturating motor at
     r = 2500 kg; at round-off with the paper's r and for a 1 mm clearance)."""
     p = load_config(overrides=["solver.duration_s=1.0", "solver.transient_s=0.5", *extra])
-    ys = _trajectory_states("sf", p)
-
-    def residual(y):
-        u, _ = node.solve_contact_argument(lambda u: su._node_terms(y, u, p)[0], su._contact_guess(y, p))
-        r, f_b, *_ = su._node_terms(y, u, p)
-        return r, f_b
-
-    r, f_b = jax.jit(jax.vmap(residual))(ys)
+    road = jax.tree_util.tree_map(lambda a: a[0], roads_for_seeds(p, jnp.arange(1, dtype=jnp.uint32)))
+    r, f_b = _node_residuals(_trajectory_states("sf", p, road), p)
     assert np.max(np.abs(np.asarray(r))) <= 1e-7 * max(1.0, float(np.max(np.abs(np.asarray(f_b)))))
 
 
@@ -195,10 +210,10 @@ def test_stick_slip_element_converges_to_exact_coulomb_friction():
 def test_a_sticky_screw_no_longer_forces_micro_steps():
     """T_c = 2 N·m (the end of study 2): the resolved model's tanh friction needed > 2M steps
     for 15 s of road; the reduced model's stick phase relaxes in model.stick_relaxation_s."""
-    p = load_config(overrides=["solver.duration_s=6.0", "solver.transient_s=1.0", "solver.seeds=1",
-                               "screw.static_friction_Nm=2.0"])
+    p = load_config(overrides=[*ONE_ROAD, "screw.static_friction_Nm=2.0"])
     r = run_monte_carlo("sf", p)
-    assert int(r.run.num_steps[0]) < 6 * 4000  # ~2.5k steps per simulated second, as at T_c = 0.22
+    # ~2.5k steps per simulated second, as at T_c = 0.22
+    assert int(r.run.num_steps[0]) < p.solver.duration_s * 4000
 
 
 def test_an_undamped_node_is_refused_for_the_reduced_model():

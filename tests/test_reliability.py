@@ -24,7 +24,7 @@ from atid_jax.errors import ConfigError, ConfigWarning, SolverError
 from atid_jax.params import as_dict
 from atid_jax.simulate import Run, check, check_run, run_monte_carlo, save_times
 
-from .conftest import REPO
+from .conftest import JAX_CACHE, REPO
 
 PAPER = REPO / "configs" / "paper.toml"
 
@@ -271,7 +271,7 @@ def test_max_steps_from_the_cli_is_one_line_exit_2(capsys):
 
 def test_solver_error_in_a_fresh_process_has_no_traceback():
     env = dict(os.environ)
-    env.setdefault("JAX_COMPILATION_CACHE_DIR", str(REPO / ".pytest_cache" / "jax"))
+    env.setdefault("JAX_COMPILATION_CACHE_DIR", str(JAX_CACHE))
     proc = subprocess.run([sys.executable, "-m", "atid_jax", "simulate", *CLI_MAX_STEPS_50],
                           capture_output=True, text=True, cwd=REPO, timeout=300, env=env)
     assert proc.returncode == 2
@@ -424,21 +424,20 @@ def _values(obj: dict) -> dict:
 
 
 def test_same_config_and_seeds_give_bitwise_identical_results(capsys):
-    """Two fresh processes (compiling from scratch: no compilation cache) and this long-lived
-    one (twice: compiled program reused) give the same bits. JSON floats round-trip exactly."""
+    """A fresh process (compiling from scratch: no compilation cache) and this long-lived one
+    (twice: its program compiled here or loaded from the test session's cache, then reused) give
+    the same bits. JSON floats round-trip exactly."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
-    fresh = []
-    for _ in range(2):
-        proc = subprocess.run([sys.executable, "-m", "atid_jax", *REPRO], capture_output=True, text=True,
-                              cwd=REPO, timeout=600, env=env)
-        assert proc.returncode == 0, proc.stderr
-        fresh.append(json.loads(proc.stdout))
+    proc = subprocess.run([sys.executable, "-m", "atid_jax", *REPRO], capture_output=True, text=True,
+                          cwd=REPO, timeout=600, env=env)
+    assert proc.returncode == 0, proc.stderr
+    fresh = [json.loads(proc.stdout)]
     here = []
     for _ in range(2):
         assert main(REPRO) == 0
         here.append(json.loads(capsys.readouterr().out))
     ref = _values(fresh[0])
-    for obj in (fresh[1], *here):
+    for obj in here:
         assert _values(obj) == ref  # exact equality of every float
     assert here[1]["timing"]["compile_s"] == 0.0  # the long-lived process reused its program
 

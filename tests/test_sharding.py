@@ -26,7 +26,7 @@ import pytest
 
 from atid_jax import sharding
 
-from .conftest import REPO
+from .conftest import JAX_CACHE, REPO
 
 WORKER = r"""
 import sys
@@ -95,7 +95,7 @@ def _env(devices: int) -> dict[str, str]:
         flags.append(f"--xla_force_host_platform_device_count={devices}")
     env["XLA_FLAGS"] = " ".join(flags)
     env["JAX_PLATFORMS"] = "cpu"  # the forced device count is the CPU backend's
-    env["JAX_COMPILATION_CACHE_DIR"] = str(REPO / ".pytest_cache" / "jax")
+    env["JAX_COMPILATION_CACHE_DIR"] = str(JAX_CACHE)
     env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "2"
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     return env

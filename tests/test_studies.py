@@ -227,7 +227,7 @@ def test_sweep_command_json_and_out(tmp_path, capsys):
 def test_report_command_writes_text_that_matches_its_results(tmp_path, capsys):
     """A small report: REPORT.md, figures, JSON; the numbers in the text are the results'."""
     rc = main(["report", "--out", str(tmp_path), "--studies", "comparison,screw_clearance",
-               "--no-assumptions", "--no-solver-check", *CLI_SMALL])
+               "--no-assumptions", "--no-solver-check", "--no-conditions", "--no-routing", *CLI_SMALL])
     captured = capsys.readouterr()
     assert rc == 0, captured.err
     text = (tmp_path / "REPORT.md").read_text()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import logging
 import sys
 import warnings
@@ -45,6 +46,50 @@ def add_config_args(p: argparse.ArgumentParser) -> None:
         "--set", dest="overrides", action="append", default=[], metavar="SECTION.NAME=VALUE",
         help="override one config value, e.g. --set screw.lead_m=0.012 (repeatable)",
     )
+    add_road_args(p)
+
+
+# road shorthands: (flag, road.NAME it sets, argparse type, metavar, help); docs/roads.md
+_ROAD_FLAGS = (
+    ("--road-class", "iso_class", str, "A..H", "ISO 8608 road class of the random road (road.iso_class)"),
+    ("--speed-kmh", "speed_kmh", float, "V", "vehicle speed in km/h (road.speed_kmh)"),
+    ("--road-profile", "profile_path", str, "PATH",
+     "drive a measured profile instead of the random road (road.profile_path; relative to the working "
+     "directory): a .csv with distance_m,elevation_m columns, an I-76 profiler export (.txt) or an "
+     "OpenCRG file (.crg); seed k drives window k of it (time domain only; docs/roads.md)"),
+    ("--road-track", "profile_track", int, "{1,2}", "wheel track of an I-76 export (road.profile_track)"),
+    ("--road-lateral-m", "profile_lateral_m", float, "V",
+     "lateral position v in m of an OpenCRG surface, nearest long section (road.profile_lateral_m)"),
+)
+
+
+def _toml_value(value) -> str:
+    """A checked config value as the TOML text of a ``--set`` override."""
+    return json.dumps(value) if isinstance(value, str) else repr(value)
+
+
+class _RoadFlag(argparse.Action):
+    """A road shorthand: checked against its field's rule (a refusal names the flag), then
+    appended to ``overrides`` as ``road.NAME=VALUE``, i.e. the same as --set at that place on
+    the line (so every command reading ``args.overrides`` sees it)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        name = self.const
+        try:
+            value = check_value(option_string, "road", name, values)
+        except ConfigError as exc:
+            raise ConfigError(f"{exc} (the flag sets road.{name})") from None
+        items = list(getattr(namespace, "overrides", None) or [])
+        items.append(f"road.{name}={_toml_value(value)}")
+        namespace.overrides = items
+
+
+def add_road_args(p: argparse.ArgumentParser) -> None:
+    """--road-class, --speed-kmh, --road-profile, --road-track, --road-lateral-m: shorthands for
+    the [road] keys, added to `p`'s ``overrides`` list (the dest of --set)."""
+    for flag, name, kind, metavar, text in _ROAD_FLAGS:
+        p.add_argument(flag, action=_RoadFlag, const=name, type=kind, metavar=metavar, default=None,
+                       dest=f"road_{name}", help=text)
 
 
 def add_run_args(p: argparse.ArgumentParser, models=MODELS) -> None:

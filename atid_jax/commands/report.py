@@ -11,17 +11,20 @@ as JSON (figures/report_results.json) and one CSV per study.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import platform
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from ..config import default_config_path, read_toml
+from ..config import check_tables, default_config_path, read_toml, rules_of, setting
 from ..errors import ConfigError
 from ..files import write_json_atomic, write_text_atomic
+from ..params import ISO_8608_CLASSES, SOLVER_METHODS, Rule
 from ._common import add_config_args, positive_int
 
 
@@ -62,40 +65,100 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=None, help="threads running chunks")
     p.add_argument("--no-assumptions", action="store_true", help="skip the assumed-parameter sweeps")
     p.add_argument("--no-solver-check", action="store_true", help="skip the solver cross-check")
+    p.add_argument("--no-conditions", action="store_true",
+                   help="skip the operating-conditions section (road classes and speeds)")
+    p.add_argument("--no-routing", action="store_true",
+                   help="skip the motor-path section (parallel vs screw routing)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
 
 # --------------------------------------------------------------------------- settings
-_KEYS = {
-    "report": {
-        "config",
-        "seeds",
-        "duration_s",
-        "transient_s",
-        "segment_s",
-        "chunk",
-        "workers",
-        "set",
-        "studies",
-    },
-    "assumptions": {"seeds", "sf", "pf"},
-    "solver_check": {"seeds", "duration_s", "transient_s", "reference_method", "models"},
+# configs/report.toml: one frozen dataclass per table, each field carrying its `Rule`; the file is
+# validated by `atid_jax.config.check_tables`, the code path of the model config. A key whose
+# default depends on another (a section's seeds default to [report] seeds) is `optional`.
+_SEEDS = Rule("int", 1, 10000, optional=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class ReportTable:
+    """[report]: the model config, the sizes of every run and the studies."""
+
+    config: str = setting(Rule("str", default="paper.toml"))  # resolved like --config
+    seeds: int = setting(Rule("int", 1, 10000, default=8))
+    duration_s: float = setting(Rule("float", 0.0, 3600.0, low_open=True, unit="s", default=12.0))
+    transient_s: float = setting(Rule("float", 0.0, 3600.0, unit="s", default=2.0))
+    segment_s: float = setting(Rule("float", 0.0, 3600.0, low_open=True, unit="s", default=10.0))
+    chunk: int = setting(Rule("int", 1, 10000, default=2))
+    workers: int = setting(Rule("int", 1, 1024, default=1))
+    set: tuple[str, ...] = setting(Rule("str_list", default=()))  # --set overrides
+    studies: tuple[str, ...] | None = setting(Rule("str_list", optional=True))  # default: all
+
+
+@dataclasses.dataclass(frozen=True)
+class AssumptionsTable:
+    """[assumptions]: per model, the assumed parameters swept, with fewer seeds."""
+
+    seeds: int = setting(Rule("int", 1, 10000, default=4))
+    sf: tuple = setting(Rule("pairs", default=()))
+    pf: tuple = setting(Rule("pairs", default=()))
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverCheckTable:
+    """[solver_check]: short runs of the report's solver against a reference method."""
+
+    seeds: int = setting(Rule("int", 1, 10000, default=1))
+    duration_s: float = setting(Rule("float", 0.0, 3600.0, low_open=True, unit="s", default=2.0))
+    transient_s: float = setting(Rule("float", 0.0, 3600.0, unit="s", default=0.5))
+    reference_method: str = setting(Rule("str", choices=SOLVER_METHODS, default="kvaerno5"))
+    models: tuple[str, ...] = setting(Rule("str_list", choices=("sf", "pf"), default=("sf", "pf")))
+
+
+@dataclasses.dataclass(frozen=True)
+class ConditionsTable:
+    """[operating_conditions]: the sweep studies on other road classes and speeds."""
+
+    classes: tuple[str, ...] = setting(Rule("str_list", choices=tuple(ISO_8608_CLASSES), default=()))
+    speeds_kmh: tuple[float, ...] = setting(Rule("float_list", 0.0, 300.0, low_open=True, default=()))
+    seeds: int | None = setting(_SEEDS)  # default: [report] seeds
+    studies: tuple[str, ...] | None = setting(Rule("str_list", optional=True))  # default: every study
+
+
+@dataclasses.dataclass(frozen=True)
+class RoutingTable:
+    """[routing]: the parallel against the screw routing of the motor torque."""
+
+    seeds: int | None = setting(_SEEDS)  # default: [report] seeds
+    r_values: tuple[float, ...] = setting(Rule("float_list", 0.0, default=(0.0, 300.0)))
+    models: tuple[str, ...] = setting(Rule("str_list", choices=("sf", "pf"), default=("sf", "pf")))
+    clearance_values: tuple[float, ...] | None = setting(Rule("float_list", 0.0, optional=True))
+
+
+REPORT_TABLES: dict[str, type] = {
+    "report": ReportTable, "assumptions": AssumptionsTable, "solver_check": SolverCheckTable,
+    "operating_conditions": ConditionsTable, "routing": RoutingTable,
 }
 
 
-def _check_keys(path: Path, raw: dict) -> None:
-    """Unknown tables or keys of the report config are refused, naming them."""
-    for sec, table in raw.items():
-        if sec not in _KEYS:
-            raise ConfigError(f"{path}: unknown section [{sec}]; expected one of {', '.join(_KEYS)}")
-        if not isinstance(table, dict):
-            raise ConfigError(f"{path}: [{sec}] must be a table")
-        for key in table:
-            if key not in _KEYS[sec]:
-                raise ConfigError(
-                    f"{path}: unknown key {sec}.{key}; expected one of {', '.join(sorted(_KEYS[sec]))}"
-                )
+def report_schema() -> dict[str, dict[str, Rule]]:
+    """The rules of every table of the report config; the study names (known once
+    `atid_jax.studies` is imported, which the CLI defers) are filled in here."""
+    from ..studies import STUDIES
+
+    schema = {sec: rules_of(cls) for sec, cls in REPORT_TABLES.items()}
+    for sec, known in (("report", ("comparison", *STUDIES)), ("operating_conditions", tuple(STUDIES))):
+        schema[sec]["studies"] = dataclasses.replace(schema[sec]["studies"], choices=known)
+    return schema
+
+
+def read_report_config(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(the file as read, its validated tables): each table an instance of its `REPORT_TABLES`
+    class, defaults filled in (`ConfigError` naming the file, the key, the value and what was
+    expected)."""
+    raw = read_toml(path)
+    tables = check_tables(raw, report_schema(), str(path))
+    return raw, {sec: REPORT_TABLES[sec](**values) for sec, values in tables.items()}
 
 
 class Settings:
@@ -103,60 +166,79 @@ class Settings:
 
     def __init__(self, args: argparse.Namespace):
         path = Path(args.report_config) if args.report_config else default_config_path("report.toml")
-        raw = read_toml(path)
-        _check_keys(path, raw)
+        raw, tables = read_report_config(path)
         self.path = path
-        rep = raw.get("report", {})
+        rep = tables["report"]
         self.raw = raw
         # the model config files: the base, then any overlays (--config, repeatable)
         self.config = [str(c) for c in args.config] if args.config else [
-            str(default_config_path(rep.get("config", "paper.toml")))]
+            str(default_config_path(rep.config))]
         if not (math.isfinite(args.scale) and args.scale > 0):
             raise ConfigError(f"--scale = {args.scale}: expected a positive number")
         self.scale = args.scale
-        seeds = args.seeds if args.seeds is not None else rep.get("seeds", 8)
+        seeds = args.seeds if args.seeds is not None else rep.seeds
         positive_int("--seeds", seeds)
         self.seeds = seeds if args.seeds is not None else max(2, round(seeds * args.scale))
-        self.transient_s = float(rep.get("transient_s", 2.0))
+        self.transient_s = rep.transient_s
         if args.duration is not None:
             self.duration_s = float(args.duration)
         else:
-            record = (float(rep.get("duration_s", 12.0)) - self.transient_s) * args.scale
+            record = (rep.duration_s - self.transient_s) * args.scale
             self.duration_s = self.transient_s + max(2.0, record)
         if not self.duration_s > self.transient_s:
             raise ConfigError(
                 f"--duration = {self.duration_s}: expected more than the transient {self.transient_s} s"
             )
-        self.segment_cfg_s = float(rep.get("segment_s", 10.0))
+        self.segment_cfg_s = rep.segment_s
         self.segment_s = min(self.segment_cfg_s, self.duration_s - self.transient_s)
-        self.chunk = int(rep.get("chunk", 2))
-        self.workers = args.workers if args.workers is not None else int(rep.get("workers", 1))
+        self.chunk = rep.chunk
+        self.workers = args.workers if args.workers is not None else rep.workers
         positive_int("--workers", self.workers)
-        self.overrides = list(rep.get("set", []))
+        self.overrides = list(rep.set)
         self.user_overrides = list(args.overrides)  # --set: applied last, so they win
         from ..studies import STUDIES
 
-        names = list(rep.get("studies", ["comparison", *STUDIES]))
+        known = ["comparison", *STUDIES]
+        names = list(rep.studies) if rep.studies is not None else known
         if args.studies:
             names = [s.strip() for s in args.studies.split(",") if s.strip()]
-        known = ["comparison", *STUDIES]
         for n in names:
             if n not in known:
                 raise ConfigError(f"--studies: unknown study {n!r}; expected some of {', '.join(known)}")
         self.studies = names
-        asm = raw.get("assumptions", {})
-        self.assumption_seeds = max(2, round(int(asm.get("seeds", 4)) * min(1.0, args.scale)))
+        asm = tables["assumptions"]
+        self.assumption_seeds = max(2, round(asm.seeds * min(1.0, args.scale)))
         self.assumptions = (
             []
             if args.no_assumptions
             else [
-                (model, param, [float(v) for v in vals])
+                (model, param, list(vals))
                 for model in ("sf", "pf")
-                for param, vals in asm.get(model, [])
+                for param, vals in getattr(asm, model)
             ]
         )
-        chk = raw.get("solver_check", {})
-        self.solver_check = None if args.no_solver_check else chk
+        # a section that is absent (or empty) is skipped, as is one its flag turns off
+        chk = tables["solver_check"]
+        self.solver_check = None if args.no_solver_check or not raw.get("solver_check") else {
+            "seeds": chk.seeds, "duration_s": chk.duration_s, "transient_s": chk.transient_s,
+            "reference_method": chk.reference_method, "models": list(chk.models),
+        }
+        cond = tables["operating_conditions"]
+        cond_studies = list(cond.studies) if cond.studies is not None else list(STUDIES)
+        self.conditions = None if args.no_conditions or not raw.get("operating_conditions") else {
+            "classes": list(cond.classes),
+            "speeds_kmh": list(cond.speeds_kmh),
+            "seeds": max(2, round((cond.seeds or self.seeds) * min(1.0, args.scale))),
+            # --studies narrows this section as it does the others
+            "studies": [s for s in cond_studies if s in self.studies],
+        }
+        rout = tables["routing"]
+        self.routing = None if args.no_routing or not raw.get("routing") else {
+            "seeds": max(2, round((rout.seeds or self.seeds) * min(1.0, args.scale))),
+            "r_values": list(rout.r_values),
+            "models": list(rout.models),
+            "clearance_values": None if rout.clearance_values is None else list(rout.clearance_values),
+        }
         self.progress = not args.no_progress
 
     def params(self, extra=()):
@@ -195,28 +277,28 @@ def _pct(x) -> str:
 
 
 def _paired(per_seed_a: np.ndarray, per_seed_b: np.ndarray):
-    """Mean and 95 % CI of the per-seed difference a - b."""
-    from ..metrics import Estimate, estimate
+    """Mean and 95 % CI of the per-seed difference a - b (`metrics.paired`)."""
+    from ..metrics import paired
 
-    d = np.asarray(per_seed_a) - np.asarray(per_seed_b)
-    if not np.all(np.isfinite(d)):
-        nan = float("nan")
-        return Estimate(nan, (nan, nan), nan, d.size)
-    return estimate(d)
+    return paired(per_seed_a, per_seed_b)
 
 
 # --------------------------------------------------------------------------- sections
 def _comparison_section(comp, figs: dict[str, str]) -> tuple[list[str], dict]:
+    import equinox as eqx
+
+    from ..comfort import exact_wk_rms
     from ..plots import MODEL_NAMES
 
     lines = ["## Study 1 — linear vs SF vs PF, passive TID (r = 0) and ATID (r = 300 kg)", ""]
     lines += [f"![characteristics]({figs['characteristics']})", "", f"![measures]({figs['bars']})", ""]
-    keys = ("rms_body_acc_m_s2", "rms_tire_load_N", "rms_suspension_travel_m", "rms_power_W", "peak_power_W")
+    keys = ("rms_body_acc_m_s2", "rms_tire_load_N", "rms_suspension_travel_m", "rms_power_W", "peak_power_W",
+            "wk_rms_body_acc_m_s2", "vdv_body_acc_m_s1_75", "contact_loss_share")
     head = (
         "| model | r (kg) | RMS body acc. (m/s²) | RMS tyre load (N) | RMS travel (mm) | RMS power (W) "
-        "| peak power (W) |"
+        "| peak power (W) | Wk RMS body acc. (m/s²) | VDV (m/s^1.75) | contact loss (% of time) |"
     )
-    lines += [head, "|" + " --- |" * 7]
+    lines += [head, "|" + " --- |" * 10]
     for m in comp.models:
         est = comp.estimates(m)
         for i, r in enumerate(comp.r_values):
@@ -225,21 +307,27 @@ def _comparison_section(comp, figs: dict[str, str]) -> tuple[list[str], dict]:
                 e = est[k][i]
                 if k == "rms_suspension_travel_m":
                     cells.append(f"{_f(1e3 * e.mean, 2)} ± {_f(1e3 * (e.ci95[1] - e.mean), 2)}")
+                elif k == "contact_loss_share":
+                    cells.append(f"{_f(100 * e.mean, 2)} ± {_f(100 * (e.ci95[1] - e.mean), 2)}")
                 else:
-                    digits = 3 if k == "rms_body_acc_m_s2" else 1
+                    digits = 3 if k in ("rms_body_acc_m_s2", "wk_rms_body_acc_m_s2", "vdv_body_acc_m_s1_75") else 1
                     cells.append(f"{_f(e.mean, digits)} ± {_f(e.ci95[1] - e.mean, digits)}")
             lines.append("| " + " | ".join(cells) + " |")
     for i, r in enumerate(comp.r_values):
         ex = comp.exact_rms[i]
+        wk = float(exact_wk_rms(eqx.tree_at(lambda q: q.control.r_kg, comp.params, float(r))))
         lines.append(
             f"| linear, exact (H2) | {_g(r)} | {_f(ex['rms_body_acc_m_s2'], 3)} "
             f"| {_f(ex['rms_tire_load_N'], 1)} "
-            f"| {_f(1e3 * ex['rms_suspension_travel_m'], 2)} | {_f(ex['rms_power_W'], 1)} | — |"
+            f"| {_f(1e3 * ex['rms_suspension_travel_m'], 2)} | {_f(ex['rms_power_W'], 1)} | — "
+            f"| {_f(wk, 3)} | — | — |"
         )
     lines += [
         "",
         "Means ± half-widths of Student-t 95 % intervals over the seeds; the exact row is the "
-        "linear model's stationary solution (no peak exists for a Gaussian process).",
+        "linear model's stationary solution (no peak exists for a Gaussian process). Wk RMS, VDV "
+        "(over the record after the transient) and the share of time the tyre would leave the road: "
+        "ISO 2631-1, docs/comfort.md; VDV and contact loss exist only in the time domain.",
         "",
     ]
     facts: dict = {}
@@ -889,6 +977,34 @@ def run(args: argparse.Namespace) -> int:
 
     body += _dominance(study_facts, STUDIES)
     body += study_sections
+
+    if settings.conditions and settings.conditions["studies"]:
+        from . import _operating as op
+
+        t0 = time.perf_counter()
+        cs = settings.conditions
+        base = op.Condition(p.road.iso_class, float(p.road.speed_kmh))
+        c_seeds = seeds[: cs["seeds"]]
+        cond_results = {}
+        for c in op.conditions(cs["classes"], cs["speeds_kmh"], base):
+            cond_results[c] = op.headline(op.at_condition(p, c), c_seeds, cs["studies"], kw)
+            failures += cond_results[c]["failures"]
+        body += op.render_conditions(cond_results, base, len(c_seeds), settings.duration_s, settings.transient_s)
+        results_json["operating_conditions"] = [
+            {"iso_class": c.iso_class, "speed_kmh": c.speed_kmh, **r} for c, r in cond_results.items()]
+        timings["operating_conditions"] = time.perf_counter() - t0
+
+    if settings.routing:
+        from . import _operating as op
+
+        t0 = time.perf_counter()
+        rs = settings.routing
+        routing = op.routing_comparison(p, seeds[: rs["seeds"]], kw, rs["r_values"], rs["models"],
+                                        rs["clearance_values"])
+        failures += routing["failures"]
+        body += op.render_routing(routing)
+        results_json["routing"] = routing
+        timings["routing"] = time.perf_counter() - t0
 
     if settings.assumptions:
         t0 = time.perf_counter()

@@ -13,6 +13,7 @@ from .. import metrics as metrics_mod
 from ..errors import ConfigError
 from ..provenance import provenance
 from ._common import add_config_args, add_run_args, format_table, params_from_args, runtime_checks_as_errors
+from ._events import add_event_args, event_from_args, run_event_command, write_seed_trace
 
 _REPORTED = (
     "rms_body_acc_m_s2",
@@ -24,7 +25,16 @@ _REPORTED = (
     "peak_motor_torque_Nm",
     "rms_motor_speed_rad_s",
     "peak_motor_speed_rad_s",
+    # ISO 2631-1 comfort and road holding (atid_jax.comfort, docs/comfort.md)
+    "wk_rms_body_acc_m_s2",
+    "vdv_body_acc_m_s1_75",
+    "contact_loss_share",
 )
+# the exact linear solution has the Wk RMS (its spectral integral); these need a record
+_TIME_DOMAIN_ONLY = {
+    "vdv_body_acc_m_s1_75": "time domain only: the dose grows with the record length; use --method time",
+    "contact_loss_share": "time domain only (a share of samples); use --method time",
+}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,9 +42,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "simulate",
         help="RMS body acceleration, tyre load, travel and actuator power of one design",
         description=(
-            "Simulate the quarter car on ISO 8608 random roads. --model linear defaults to the "
+            "Simulate the quarter car on ISO 8608 random roads (--road-class, --speed-kmh) or a "
+            "measured profile (--road-profile, docs/roads.md). --model linear defaults to the "
             "exact frequency-domain solution (--method exact); every model can run in the time "
-            "domain (--method time), giving Monte-Carlo means with 95 % confidence intervals."
+            "domain (--method time), giving Monte-Carlo means with 95 % confidence intervals of "
+            "the RMS and peak measures, the ISO 2631-1 Wk-weighted RMS body acceleration, the "
+            "vibration dose value and the share of time the tyre would lose contact "
+            "(docs/comfort.md). --event runs one bump or pothole instead (peak measures, "
+            "lift-off, clearance closures; docs/events.md); --out DIR writes one seed's time "
+            "series and a figure."
         ),
     )
     add_config_args(p)
@@ -43,10 +59,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--method", choices=("exact", "time"), default=None,
         help="exact (linear model only; its default) or time (Monte-Carlo; default for sf, pf)",
     )
+    add_event_args(p)  # --event ..., --out (commands/_events.py, docs/events.md)
     p.set_defaults(func=run)
 
 
 def _exact(params) -> dict:
+    from ..comfort import exact_wk_rms
     from ..linear import exact_rms
 
     t0 = time.perf_counter()
@@ -55,7 +73,14 @@ def _exact(params) -> dict:
     freq = {k: float(v) for k, v in exact_rms(params, method="frequency").items()}
     out = {}
     for name in _REPORTED:
-        if name in lyap:
+        if name == "wk_rms_body_acc_m_s2":
+            # one spectral integral (no Lyapunov counterpart): checked against a coarser quadrature
+            fine, coarse = float(exact_wk_rms(params)), float(exact_wk_rms(params, panels_per_decade=15))
+            out[name] = {"mean": fine, "coarser_quadrature": coarse,
+                         "relative_difference": abs(fine - coarse) / max(abs(fine), 1e-300)}
+        elif name in _TIME_DOMAIN_ONLY:
+            out[name] = {"mean": None, "note": _TIME_DOMAIN_ONLY[name]}
+        elif name in lyap:
             rel = abs(lyap[name] - freq[name]) / max(abs(lyap[name]), 1e-300)
             out[name] = {"mean": lyap[name], "frequency_domain": freq[name], "relative_difference": rel}
         else:
@@ -95,8 +120,17 @@ def _finite_or_none(obj):
 
 
 def run(args: argparse.Namespace) -> int:
+    event = event_from_args(args)  # before the config: an event run takes --duration itself
     params = params_from_args(args)
-    method = args.method or ("exact" if args.model == "linear" else "time")
+    if event is not None:  # one discrete road event instead of the random road (docs/events.md)
+        return run_event_command(args, params, event)
+    profile = params.road.profile_path  # a measured road: time domain only (docs/roads.md)
+    method = args.method or ("exact" if args.model == "linear" and not profile else "time")
+    if method == "exact" and profile:
+        raise ConfigError(
+            f"--method exact with road.profile_path = {profile!r}: the exact solution is for the ISO 8608 "
+            "random road; use --method time to drive a measured profile"
+        )
     if method == "exact" and args.model != "linear":
         raise ConfigError(
             f"--method exact with --model {args.model}: the exact solution exists only for "
@@ -108,6 +142,8 @@ def run(args: argparse.Namespace) -> int:
         result = _time_domain(args.model, params, getattr(args, "debug", False))
     result = {"model": args.model, "method": method, "r_kg": params.control.r_kg, **result}
     result["provenance"] = provenance(params)
+    if args.out:  # the run's first seed, every channel (docs/events.md)
+        result["out"] = write_seed_trace(args, params, result.get("seeds", [params.solver.first_seed])[0])
     if args.json:
         print(json.dumps(_finite_or_none(result), indent=2, allow_nan=False))
         return 0
@@ -122,7 +158,8 @@ def run(args: argparse.Namespace) -> int:
             ci = f"95% CI [{lo:.6g}, {hi:.6g}]" if math.isfinite(lo) else "95% CI needs >= 2 seeds"
             rows.append((name, f"{m['mean']:.6g}", ci))
         else:
-            rows.append((name, f"{m['mean']:.8g}", f"freq.-domain rel. diff {m['relative_difference']:.1e}"))
+            other = "quadrature/2" if "coarser_quadrature" in m else "freq.-domain"
+            rows.append((name, f"{m['mean']:.8g}", f"{other} rel. diff {m['relative_difference']:.1e}"))
     print(format_table(rows, ("metric", "value", "uncertainty")))
     t = result["timing"]
     print(f"compile {t['compile_s']:.2f} s, run {t['run_s']:.2f} s")

@@ -63,7 +63,9 @@ def _study_for(model: str, param: str):
 
 
 def sweep_csv(result) -> str:
-    """One row per value: ratios with CIs, then the model's and the reference's mean metrics."""
+    """One row per value: ratios with CIs, then the model's and the reference's mean metrics,
+    then the comfort measures (`metrics.COMFORT_METRICS`) of both with their 95 % CIs."""
+    from ..metrics import COMFORT_METRICS
     from ..studies import RATIO_METRICS
 
     ratio = result.ratio()
@@ -73,6 +75,10 @@ def sweep_csv(result) -> str:
     for k in RATIO_METRICS:
         header += [f"ratio_{k}", f"ratio_{k}_ci95_lo", f"ratio_{k}_ci95_hi"]
     header += [f"{result.model}_{k}" for k in keys] + [f"{result.reference_model}_{k}" for k in keys]
+    comfort = [(name, est, k) for name, est in ((result.model, mod), (result.reference_model, ref))
+               for k in COMFORT_METRICS]
+    for name, _, k in comfort:
+        header += [f"{name}_{k}", f"{name}_{k}_ci95_lo", f"{name}_{k}_ci95_hi"]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
@@ -82,6 +88,9 @@ def sweep_csv(result) -> str:
             e = ratio[k][i]
             row += [f"{e.mean:.8g}", f"{e.ci95[0]:.8g}", f"{e.ci95[1]:.8g}"]
         row += [f"{mod[k][i].mean:.8g}" for k in keys] + [f"{ref[k][i].mean:.8g}" for k in keys]
+        for _, est, k in comfort:
+            e = est[k][i]
+            row += [f"{e.mean:.8g}", f"{e.ci95[0]:.8g}", f"{e.ci95[1]:.8g}"]
         w.writerow(row)
     return buf.getvalue()
 
