@@ -462,14 +462,17 @@ def _reduced_evaluator(model: str, P: dict, road_samples, dt: float):
         v_b = v_u + yd + d_rate
         a_u, ydd = field(f_d, t_e)
         dy = [v_s, a_s, v_u, a_u, v_b, yd, ydd, *yl[7 + n :], *pdd]
-        return dy, (a_s, tire, x_s - x_u, G * t_e * (v_b - v_u), t_e, omega)
+        # the motor's power: F_A at the rod (parallel) or T_e on the rotor (screw)
+        power = G * t_e * (v_b - v_u) if parallel else t_e * omega
+        return dy, (a_s, tire, x_s - x_u, power, t_e, omega)
 
     return evaluate
 
 
 def make_outputs(model: str, P: dict, road_samples, dt: float):
     """g(t, y) -> (body acceleration, dynamic tyre load K_t (x_u - q), suspension travel
-    x_s - x_u, actuator power F_A (v_b - v_u), motor torque T_e, motor speed G y'), SI units:
+    x_s - x_u, actuator power F_A (v_b - v_u) ("parallel") or T_e G y' ("screw"), motor torque T_e,
+    motor speed G y'), SI units:
     the channels of `OUTPUTS`, for one state (the metrics evaluate it at the save times only)."""
     if _check(model, P):
         evaluate = _reduced_evaluator(model, P, road_samples, dt)
@@ -493,7 +496,8 @@ def make_outputs(model: str, P: dict, road_samples, dt: float):
             t_e = 0.5 * (math.sqrt((cmd + lim) ** 2 + w_t * w_t) - math.sqrt((cmd - lim) ** 2 + w_t * w_t))
         else:
             t_e = cmd
-        return a_s, K_t * (x_u - road_elevation(q, dt, t)), x_s - x_u, G * t_e * (v_b - v_u), t_e, omega
+        power = G * t_e * (v_b - v_u) if P["routing"] == "parallel" else t_e * omega  # the motor's
+        return a_s, K_t * (x_u - road_elevation(q, dt, t)), x_s - x_u, power, t_e, omega
 
     return outputs
 

@@ -243,7 +243,7 @@ class NumpyModel:
         if self.model == "pf":
             mesh_diss = (f_p - dead_zone(self.k_r * (s_c - pp), self.k_r * gr, self.w_mesh)) * (s_cd - pd)
             diss = diss + np.sum(mesh_diss, axis=0) + np.sum(t_fp * w_rel, axis=0)
-        vals = (a_s, tire, x_s - x_u, f_a, zd, f_a * zd, t_e, omega, qdot, -tire * qdot + motor_power, diss)
+        vals = (a_s, tire, x_s - x_u, f_a, zd, motor_power, t_e, omega, qdot, -tire * qdot + motor_power, diss)
         return dy, dict(zip(CHANNELS, vals, strict=True))
 
     def rhs(self, t, y, road: NumpyRoad):
