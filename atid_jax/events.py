@@ -77,6 +77,7 @@ import numpy as np
 
 from . import elements as el
 from .actuator import has_dahl
+from .comfort import static_tire_load_N
 from .engine import CHANNELS, save_times
 from .errors import ConfigError
 from .files import write_bytes_atomic, write_text_atomic
@@ -92,7 +93,6 @@ __all__ = [
     "DEFAULT_LENGTH_M",
     "DEFAULT_LEAD_IN_M",
     "DEFAULT_SETTLE_S",
-    "STANDARD_GRAVITY_M_S2",
     "Event",
     "Trace",
     "EventResult",
@@ -114,7 +114,6 @@ MIN_LEAD_IN_SAMPLES = 2  # Catmull-Rom reads two samples on each side: keep them
 # event outputs per road sample: 1, the most `config` allows a run (solver.save_rate_hz <= 1 /
 # road.sample_interval_s); 4 moved every peak by < 0.05 % and no closure count (docs/events.md)
 OUTPUTS_PER_ROAD_SAMPLE = 1
-STANDARD_GRAVITY_M_S2 = 9.80665  # ISO 80000-3
 _DT0_S = 1e-4  # first trial step, as `simulate.solve`
 
 
@@ -289,7 +288,7 @@ def trace(model: str, p: Params, road: RoadSignal, what: str = "") -> Trace:
     t = np.asarray(ts)
     series = {c: np.asarray(q[c]) for c in CHANNELS}
     series["road_elevation_m"] = np.asarray(jax.vmap(road.elevation)(ts))
-    static = float((p.vehicle.sprung_mass_kg + p.vehicle.unsprung_mass_kg) * STANDARD_GRAVITY_M_S2)
+    static = float(static_tire_load_N(p.vehicle))
     series["total_tire_load_N"] = static - series["tire_load_N"]
     if model != "linear":
         series.update(_contact_series(model, p, ys, dys))
@@ -315,7 +314,7 @@ def event_metrics(tr: Trace, p: Params) -> dict[str, float | int | bool | None]:
     """The event metrics of a trace (module docstring). None where the model has no such part."""
     s = tr.series
     dt = float(np.diff(tr.time_s).mean()) if tr.time_s.size > 1 else 0.0
-    static = float((p.vehicle.sprung_mass_kg + p.vehicle.unsprung_mass_kg) * STANDARD_GRAVITY_M_S2)
+    static = float(static_tire_load_N(p.vehicle))
     unloading = float(np.max(s["tire_load_N"]))
     out: dict[str, float | int | bool | None] = {
         "peak_motor_torque_Nm": float(np.max(np.abs(s["motor_torque_Nm"]))),

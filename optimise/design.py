@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from atid_jax.comfort import static_tire_load_N
 from atid_jax.params import Params
 
 from .settings import Flywheel, Preload, Settings, Variable
@@ -118,5 +119,5 @@ def derived(s: Settings, space: DesignSpace, base: Params, x: Array) -> tuple[Pa
     out = dict(fw)
     out.update(preload(p, s.preload))
     out["unsprung_mass_kg"] = p.vehicle.unsprung_mass_kg
-    out["static_tire_load_N"] = 9.80665 * (p.vehicle.sprung_mass_kg + p.vehicle.unsprung_mass_kg)
+    out["static_tire_load_N"] = static_tire_load_N(p.vehicle)
     return p, out
