@@ -2,7 +2,9 @@
 
 Each subcommand lives in its own module exposing ``register(subparsers)``, which adds a parser
 whose ``func(args) -> int`` runs it. Errors derived from `AtidError` are printed as one line on
-stderr with exit code 2 (``--debug`` shows the traceback).
+stderr with exit code 2 (``--debug`` shows the traceback). With the ATID_JAX_COORDINATOR,
+ATID_JAX_NUM_PROCESSES and ATID_JAX_PROCESS_ID variables set, each command runs as one process of
+a multi-process job (`atid_jax.distributed`, docs/sharding.md).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import argparse
 import importlib
 import sys
 
+from . import distributed
 from .commands._common import one_line_errors
 from .errors import AtidError
 
@@ -50,6 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     debug = "--debug" in argv
     try:
         args = parser.parse_args(argv)
+        # one process of a multi-process job when ATID_JAX_COORDINATOR etc. are set
+        # (docs/sharding.md); before the subcommand first asks JAX for devices
+        distributed.initialize()
         return int(args.func(args) or 0)
     except AtidError as exc:
         if debug:

@@ -21,13 +21,18 @@ for gear leaves) it is solved once, with one value; otherwise it is swept alongs
 
 Amplitude-frequency characteristics of every swept value come from the same runs
 (`atid_jax.frf.h1`), as do the actuator peak and RMS power.
+
+One concept: running sweeps (the compiled, chunked, checkpointed program and `sweep`) and the
+studies built on them (`STUDIES`, `run_study`, `compare_models`). Two private modules hold the
+parts that do not run anything and are re-exported here: `atid_jax._sweep_params` (which
+parameter, which values, the reference model, the parameter batch) and
+`atid_jax._sweep_results` (`SweepResult`, `ComparisonResult`: per-seed ratios, estimates, JSON).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -42,11 +47,21 @@ import numpy as np
 from . import engine, sharding
 from . import frf as frf_mod
 from . import metrics as metrics_mod
+from ._sweep_params import (  # noqa: F401  (numeric_leaves: re-exported with the rest)
+    _depends,
+    _getter,
+    batched_params,
+    numeric_leaves,
+    parse_param,
+    parse_values,
+    reference_model,
+)
+from ._sweep_results import RATIO_METRICS, ComparisonResult, SweepResult
 from .chunks import ChunkStore
 from .compiled import CompileCache
-from .config import check_consistency, check_field, check_model, check_value
+from .config import check_consistency, check_model
 from .errors import ConfigError, SolverError
-from .params import SECTIONS, Params, as_dict, rule_of
+from .params import Params, as_dict
 from .simulate import check, roads_for_seeds
 
 __all__ = [
@@ -67,117 +82,9 @@ __all__ = [
     "compare_models",
 ]
 
-RATIO_METRICS = ("rms_body_acc_m_s2", "rms_tire_load_N")
 FRF_CHANNELS = frf_mod.CHANNELS
 # series a sweep keeps: the characteristics' and the comfort measures' (today the same channels)
 _SWEEP_SERIES = FRF_CHANNELS + tuple(c for c in metrics_mod.COMFORT_CHANNELS if c not in FRF_CHANNELS)
-# sections whose leaves shape the road realisations or the compiled program: not sweepable
-_UNSWEEPABLE = {"road": "it defines the road realisations (compare roads with --set instead)",
-                "solver": "its fields are static settings of the compiled program"}
-
-
-# --------------------------------------------------------------------------- parameters
-def parse_param(param: str) -> tuple[str, str]:
-    """``"section.name"`` -> (section, name), or a `ConfigError` saying what is sweepable."""
-    if not isinstance(param, str) or param.count(".") != 1:
-        raise ConfigError(f"--param {param!r}: expected SECTION.NAME, e.g. screw.static_friction_Nm")
-    sec, name = check_field(*param.split("."), f"--param {param!r}")
-    if sec in _UNSWEEPABLE:
-        raise ConfigError(f"--param {param!r}: [{sec}] cannot be swept: {_UNSWEEPABLE[sec]}")
-    field = next(f for f in dataclasses.fields(SECTIONS[sec]) if f.name == name)
-    kind = rule_of(sec, name).kind
-    if field.metadata.get("static", False) or kind != "float":
-        what = {"int": "an integer", "str": "a string", "bool": "a switch", "float_list": "a list"}.get(
-            kind, "a static")
-        raise ConfigError(
-            f"--param {param!r}: {sec}.{name} is {what} setting that shapes the compiled model and "
-            "cannot be swept; expected a numeric (float) parameter"
-        )
-    return sec, name
-
-
-def parse_values(param: str, values: str | Sequence[float]) -> np.ndarray:
-    """Parse ``"v1,v2,..."`` (or a sequence) and check every value against the field's rule."""
-    sec, name = parse_param(param)
-    rule = rule_of(sec, name)
-    if isinstance(values, str):
-        items = [s.strip() for s in values.split(",")]
-        if not values.strip() or any(s == "" for s in items):
-            raise ConfigError(
-                f"--values {values!r}: expected a comma-separated list of numbers, e.g. 0,0.1,0.2"
-            )
-        out = []
-        for s in items:
-            try:
-                out.append(float(s))
-            except ValueError:
-                raise ConfigError(
-                    f"--values: {s!r} for {param} is not a number; expected {rule.expected()}"
-                ) from None
-    else:
-        out = [float(v) for v in values]
-    if not out:
-        raise ConfigError(f"--values for {param}: expected at least one value")
-    # the config's own check: hard bounds, and the typical range of the field (a value far
-    # outside it is refused as a probable unit slip; one just outside it warns)
-    out = [check_value(f"--values: {param}", sec, name, v) for v in out]
-    return np.asarray(out, dtype=np.float64)
-
-
-def reference_model(model: str, param: str) -> str:
-    """The denominator of the source's ratios: SF for gear parameters of PF, else linear."""
-    sec, _ = parse_param(param)
-    if sec == "gear":
-        if model != "pf":
-            raise ConfigError(
-                f"--param {param} with --model {model}: gear parameters act only in the planetary "
-                "flywheel; expected --model pf"
-            )
-        return "sf"
-    if model not in ("sf", "pf"):
-        raise ConfigError(f"--model {model!r}: expected 'sf' or 'pf' (the linear model is the reference)")
-    return "linear"
-
-
-def _depends(model: str, param: str) -> bool:
-    """Does `model` depend on the parameter `param` at all?"""
-    sec, name = param.split(".")
-    if model == "linear":
-        return sec in ("vehicle", "tid", "control")
-    if model == "sf":
-        return sec != "gear" and name not in ("planet_speed_width_rad_s", "mesh_force_width_N")
-    return True
-
-
-def _getter(param: str):
-    sec, name = param.split(".")
-    return lambda q: getattr(getattr(q, sec), name)
-
-
-def numeric_leaves(p: Params) -> list[str]:
-    """Every sweepable parameter (``section.name`` of a non-static float field)."""
-    out = []
-    for sec, cls in SECTIONS.items():
-        if sec in _UNSWEEPABLE:
-            continue
-        for f in dataclasses.fields(cls):
-            if not f.metadata.get("static", False) and f.metadata["rule"].kind == "float":
-                out.append(f"{sec}.{f.name}")
-    return out
-
-
-def batched_params(p: Params, param: str, values) -> Params:
-    """`p` with the swept leaf replaced by `values` (``eqx.tree_at``), shape (V,).
-
-    Every other numeric leaf is broadcast to shape (V,) too, so that the vmap axes (every array
-    leaf, axis 0) and hence the compiled program are the same whichever leaf is swept: one
-    program per (model, chunk size, seeds, static config) serves every sweep of a model.
-    """
-    values = jnp.asarray(values, dtype=jnp.float64)
-    names = numeric_leaves(p)
-    where = lambda q: tuple(_getter(n)(q) for n in names)
-    full = tuple(values if n == param else jnp.full(values.shape, float(_getter(n)(p))) for n in names)
-    return eqx.tree_at(where, p, full)
 
 
 # --------------------------------------------------------------------------- engine
@@ -328,100 +235,6 @@ def _failures(out, model, p, param, values) -> list[str]:
         except SolverError as exc:
             msgs.append(str(exc))
     return msgs
-
-
-@dataclasses.dataclass
-class SweepResult:
-    """A sweep's raw per-seed results and everything derived from them (NumPy)."""
-
-    model: str
-    reference_model: str
-    param: str
-    values: np.ndarray  # (V,)
-    seeds: np.ndarray  # (S,)
-    metrics: dict[str, np.ndarray]  # (V, S)
-    reference_metrics: dict[str, np.ndarray]  # (V, S) (broadcast when the reference is shared)
-    frf: frf_mod.H1Estimate  # batched over values
-    reference_frf: frf_mod.H1Estimate  # batched over values (or 1)
-    failures: list[str]
-    num_steps: np.ndarray  # (V, S)
-    reference_num_steps: np.ndarray
-    compile_s: float
-    run_s: float
-    params: Params
-    resumed_chunks: int = 0  # chunks read back from a checkpoint instead of computed
-
-    @property
-    def ratio_per_seed(self) -> dict[str, np.ndarray]:
-        """Per-seed ratio model / reference, (V, S), for every metric of the reference too."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return {k: self.metrics[k] / self.reference_metrics[k] for k in RATIO_METRICS}
-
-    def ratio(self) -> dict[str, list[metrics_mod.Estimate]]:
-        """Mean and 95 % CI over seeds of the per-seed ratio, for each value."""
-        return {k: _estimates(v) for k, v in self.ratio_per_seed.items()}
-
-    def estimates(self, which: str = "model") -> dict[str, list[metrics_mod.Estimate]]:
-        src = self.metrics if which == "model" else self.reference_metrics
-        return {k: _estimates(v) for k, v in src.items()}
-
-    def index_of(self, value: float) -> int:
-        """Index of the swept value closest (relatively) to `value`."""
-        return int(np.argmin(np.abs(self.values - value) / max(abs(value), 1e-300)))
-
-    def to_json(self, include_frf: bool = True) -> dict:
-        ratio = self.ratio()
-        out = {
-            "param": self.param,
-            "model": self.model,
-            "reference_model": self.reference_model,
-            "values": self.values.tolist(),
-            "seeds": self.seeds.tolist(),
-            "duration_s": self.params.solver.duration_s,
-            "transient_s": self.params.solver.transient_s,
-            "r_kg": self.params.control.r_kg,
-            "ratio": {k: [_num(e.mean) for e in v] for k, v in ratio.items()},
-            "ratio_ci95": {k: [[_num(x) for x in e.ci95] for e in v] for k, v in ratio.items()},
-            "metrics": _estimates_json(self.estimates("model")),
-            "reference_metrics": _estimates_json(self.estimates("reference")),
-            "failures": self.failures,
-            "solver": {
-                "method": self.params.solver.method,
-                "rtol": self.params.solver.rtol,
-                "atol": self.params.solver.atol,
-                "median_steps": [float(np.median(s)) for s in self.num_steps],
-            },
-            "timing": {"compile_s": self.compile_s, "run_s": self.run_s},
-        }
-        if include_frf:
-            out["characteristics"] = {
-                "model": [self.frf.select(i).as_dict() for i in range(len(self.values))],
-                "reference": [self.reference_frf.select(i).as_dict()
-                              for i in range(self.reference_frf.gain[frf_mod.OUTPUTS[0]].shape[0])],
-            }
-        return out
-
-
-def _num(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
-def _estimates(x: np.ndarray) -> list[metrics_mod.Estimate]:
-    out = []
-    for row in np.asarray(x):
-        if np.all(np.isfinite(row)):
-            out.append(metrics_mod.estimate(row))
-        else:
-            nan = float("nan")
-            out.append(metrics_mod.Estimate(nan, (nan, nan), nan, int(row.size)))
-    return out
-
-
-def _estimates_json(est: dict[str, list[metrics_mod.Estimate]]) -> dict:
-    return {
-        k: {"mean": [_num(e.mean) for e in v], "ci95": [[_num(x) for x in e.ci95] for e in v]}
-        for k, v in est.items()
-    }
 
 
 def _frf_of(out, p: Params, segment_s: float) -> frf_mod.H1Estimate:
@@ -595,53 +408,6 @@ COMPARE_METRICS = ("rms_body_acc_m_s2", "rms_tire_load_N", "rms_suspension_trave
                    "rms_power_W", "peak_power_W")
 
 
-@dataclasses.dataclass
-class ComparisonResult:
-    """Study 1: linear vs SF vs PF at several r (same seeds for all)."""
-
-    r_values: np.ndarray  # (R,)
-    models: tuple[str, ...]
-    seeds: np.ndarray
-    metrics: dict[str, dict[str, np.ndarray]]  # model -> metric -> (R, S)
-    frf: dict[str, frf_mod.H1Estimate]  # model -> batched over r
-    exact_rms: list[dict[str, float]]  # linear model, per r
-    failures: list[str]
-    compile_s: float
-    run_s: float
-    params: Params
-    resumed_chunks: int = 0  # chunks read back from a checkpoint instead of computed
-
-    def estimates(self, model: str) -> dict[str, list[metrics_mod.Estimate]]:
-        return {k: _estimates(v) for k, v in self.metrics[model].items()}
-
-    def ratio(self, model: str, reference: str = "linear") -> dict[str, list[metrics_mod.Estimate]]:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return {k: _estimates(self.metrics[model][k] / self.metrics[reference][k]) for k in RATIO_METRICS}
-
-    def to_json(self, include_frf: bool = True) -> dict:
-        out = {
-            "r_kg": self.r_values.tolist(),
-            "models": list(self.models),
-            "seeds": self.seeds.tolist(),
-            "duration_s": self.params.solver.duration_s,
-            "metrics": {m: _estimates_json({k: _estimates(v) for k, v in d.items()})
-                        for m, d in self.metrics.items()},
-            "ratio_to_linear": {
-                m: {k: [[_num(e.mean), *(_num(x) for x in e.ci95)] for e in v]
-                    for k, v in self.ratio(m).items()}
-                for m in self.models if m != "linear"
-            },
-            "exact_linear": self.exact_rms,
-            "failures": self.failures,
-            "timing": {"compile_s": self.compile_s, "run_s": self.run_s},
-        }
-        if include_frf:
-            out["characteristics"] = {
-                m: [e.select(i).as_dict() for i in range(len(self.r_values))] for m, e in self.frf.items()
-            }
-        return out
-
-
 def compare_models(
     p: Params,
     seeds=None,
@@ -701,3 +467,4 @@ def compare_models(
         failures=failures, compile_s=sum(compile_times), run_s=total - sum(compile_times), params=p,
         resumed_chunks=store.loaded if store is not None else 0,
     )
+

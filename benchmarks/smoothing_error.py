@@ -48,6 +48,7 @@ from atid_jax.reference import (  # noqa: E402
     relative_error,
     simulate_exact_seed,
     widths_of,
+    window_rms,
 )
 from atid_jax.simulate import check_run as check  # noqa: E402
 
@@ -110,14 +111,6 @@ def _reference_job(args):
         Path(cache).mkdir(parents=True, exist_ok=True)
         np.savez(path, meta=json.dumps(out), **{"ch_" + k: v for k, v in channels.items()})
     return dict(out, channels=channels)
-
-
-def window_rms(x, n_win: int):
-    """RMS of each of `n_win` equal windows of the last axis."""
-    x = np.asarray(x)
-    k = x.shape[-1] // n_win
-    x = x[..., : k * n_win].reshape(*x.shape[:-1], n_win, k)
-    return np.sqrt(np.mean(x * x, axis=-1))
 
 
 def window_errors(channels, ref_channels, n_win: int) -> dict:

@@ -1,22 +1,30 @@
-"""The EMPS benchmark (real data, ../shared/data/real/EMPS): published IDIM-LS parameters.
+"""The EMPS benchmark (real data): the tables and the trace of docs/identification.md §5, the
+published IDIM-LS parameters, and the benchmark's own protocol.
 
-Skipped cleanly when ../shared is absent.
+The data: ../shared/data/real/EMPS, or a verified copy in the user cache
+(`atid_jax.identify.fetch`); skipped, with the reason, when neither is there. The tests read the
+numbers from the doc itself, so the doc and the code cannot drift apart.
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
 
 from atid_jax.identify import Settings, identify, load_dataset
 from atid_jax.identify.emps import PUBLISHED
+from atid_jax.identify.fetch import cache_dir, find_local
 from atid_jax.identify.loop import _fit_with, parameters_of, prepare
 
 _CANDIDATES = [Path(__file__).resolve().parents[2] / "shared", Path("../shared")]
 SHARED = next((p for p in _CANDIDATES if p.is_dir()), None)
-EMPS = SHARED / "data" / "real" / "EMPS" if SHARED else None
+EMPS = find_local("emps")  # ../shared copy, else the user cache; never downloads
 BRFD = SHARED / "data" / "real" / "friction_damper_backlash_BRFD" if SHARED else None
+DOC = Path(__file__).resolve().parents[1] / "docs" / "identification.md"
+PIN = 0.005  # relative: every found value of the doc, against what the code finds
+PUBLISHED_REL = 0.05  # the found declared parameters against the published IDIM-LS ones
 
 pytestmark = pytest.mark.data
 
@@ -26,25 +34,136 @@ def _need(path):
         pytest.skip("../shared/data/real not available")
 
 
-def test_emps_declared_parameters_match_published():
-    _need(EMPS)
+def _need_emps():
+    if EMPS is None:
+        pytest.skip(
+            f"EMPS data not found: neither ../shared/data/real/EMPS nor the user cache {cache_dir() / 'EMPS'} "
+            "holds it (`python -m atid_jax identify emps --out DIR` fetches it)"
+        )
+
+
+def _numbers(cell: str) -> list[float]:
+    return [float(x) for x in re.findall(r"[-+]?\d+(?:\.\d+)?", cell)]
+
+
+def _doc_section() -> str:
+    text = DOC.read_text()
+    return text.split("## 5. EMPS", 1)[1].split("\n## ", 1)[0]
+
+
+def _doc_table(first_header: str) -> list[list[str]]:
+    """The rows (cells stripped, backticks removed) of the §5 table whose header starts with `first_header`."""
+    tables, rows = [], []
+    for line in [*_doc_section().splitlines(), ""]:
+        if line.startswith("|"):
+            rows.append([c.strip().strip("`") for c in line.strip().strip("|").split("|")])
+        elif rows:
+            tables.append(rows)
+            rows = []
+    table = next(t for t in tables if t[0][0] == first_header)
+    return [r for r in table[1:] if not set(r[0]) <= set("- ")]
+
+
+def _doc_parameters() -> dict[str, list[str]]:
+    """The parameter table by the first word of its rows: [declared, final, published, difference]."""
+    return {r[0].split()[0]: r[1:] for r in _doc_table("parameter")}
+
+
+def _pinned(got: list[float], cell: str, what: str) -> None:
+    want = _numbers(cell)
+    assert len(got) == len(want), f"{what}: doc {cell!r}"
+    for g, w in zip(got, want, strict=True):
+        assert g == pytest.approx(w, rel=PIN), f"{what}: found {g:.6g}, doc {cell!r}"
+
+
+def _declared_base(p):
+    return {
+        "mass": [p["mass_kg"]],
+        "viscous,": [p["viscous_friction_Ns_m"]],
+        "Coulomb,": [p["coulomb_friction_N"]],
+        "offset": [p["offset_N"]],
+    }
+
+
+def test_emps_declared_parameters_match_doc_and_published():
+    """The declared fit alone (seconds): the doc's 'declared model' column to 0.5 %, the published
+    values to 5 %, and the doc's published and difference columns."""
+    _need_emps()
     pb = prepare(load_dataset(EMPS), Settings())
     r, _ = _fit_with(pb, (), pb.theta_start, None, None)
-    got = dict(zip(pb.layout.names, r.theta, strict=True))
-    for name, ref in PUBLISHED.items():
-        assert got[name] == pytest.approx(ref, rel=0.05), name
+    got = dict(zip(pb.layout.names, map(float, r.theta), strict=True))
+    doc = _doc_parameters()
+    keys = {"mass": "mass_kg", "viscous,": "viscous_friction_Ns_m", "Coulomb,": "coulomb_friction_N",
+            "offset": "offset_N"}
+    for row, name in keys.items():
+        declared, _, published, difference = doc[row]
+        _pinned([got[name]], declared, row)
+        assert got[name] == pytest.approx(PUBLISHED[name], rel=PUBLISHED_REL), name
+        assert _numbers(published)[0] == pytest.approx(PUBLISHED[name], rel=PIN), row
+        stated = _numbers(difference)[0]
+        decimals = len(difference.split(".")[1].split()[0]) if "." in difference else 0
+        assert 100 * (got[name] / PUBLISHED[name] - 1) == pytest.approx(stated, abs=0.5 * 10**-decimals), row
 
 
 @pytest.mark.slow
 def test_emps_loop_traces_residual():
-    _need(EMPS)
+    """The whole loop (about 20 s): the trace table of the doc, row by row in its order, the
+    final-model column of the parameter table, and the numbers of the prose."""
+    _need_emps()
     res = identify(load_dataset(EMPS), Settings())
+    pb = res.problem
+    trace = _doc_table("step")
+    added_rows = [r for r in trace if r[0].isdigit() and r[0] != "0"]
     names = [a["name"] for a in res.added]
+    assert names == [r[1] for r in added_rows]  # the exact order of the trace
     assert "asymmetric_friction" in names  # the authors' documented missing effect
-    assert res.final.nrmse_val < res.declared.nrmse_val
-    p = parameters_of(res.problem, res.declared)
+    params_of_row = {  # the doc's units: ms and mm/s
+        "motor_lag": lambda q: [1e3 * q["lag_time_s"]],
+        "asymmetric_friction": lambda q: [q["coulomb_asymmetry_N"], q["viscous_asymmetry_Ns_m"]],
+        "stribeck_friction": lambda q: [q["stribeck_force_N"], 1e3 * q["stribeck_velocity_m_s"]],
+    }
+    stage_rows = [r for r in trace if r[0].isdigit()]
+    assert len(stage_rows) == len(res.stages)
+    for row, stage in zip(stage_rows, res.stages, strict=True):
+        _pinned([stage.nrmse_val, stage.nrmse_val_in_band], row[5], f"step {row[0]} held-out NRMSE")
+        _pinned([stage.nrmse_fit], row[6], f"step {row[0]} fit NRMSE")
+    for row, a in zip(added_rows, res.added, strict=True):
+        _pinned([100 * a["share_of_residual_explained"]], row[2], f"{a['name']} share")
+        _pinned([a["delta_bic"]], row[3], f"{a['name']} dBIC")
+        _pinned(params_of_row[a["name"]](a["parameters"]), row[4], f"{a['name']} parameters")
+    # the best candidate of the last round, not added: just under the share threshold
+    (rejected,) = [r for r in trace if r[0] == "not added"]
+    best = res.rounds[-1][0]
+    assert best.name == rejected[1] and not best.accepted
+    assert best.share < pb.settings.min_share and best.delta_bic < -pb.settings.bic_threshold
+    _pinned([100 * best.share], rejected[2], "rejected share")
+    _pinned([best.delta_bic], rejected[3], "rejected dBIC")
+    # the final-model column of the parameter table
+    p = parameters_of(pb, res.final)
+    final = _declared_base(p)
+    dcv, dfc = p["viscous_asymmetry_Ns_m"], p["coulomb_asymmetry_N"]
+    final["viscous,"] = [p["viscous_friction_Ns_m"] + dcv, p["viscous_friction_Ns_m"] - dcv]
+    final["Coulomb,"] = [p["coulomb_friction_N"] + dfc, p["coulomb_friction_N"] - dfc]
+    final["motor"] = [1e3 * p["lag_time_s"]]
+    final["Stribeck"] = [p["stribeck_force_N"], 1e3 * p["stribeck_velocity_m_s"]]
+    doc = _doc_parameters()
+    assert set(doc) == set(final)
+    for row, got in final.items():
+        _pinned(got, doc[row][1], f"final {row}")
+    for row, got in _declared_base(parameters_of(pb, res.declared)).items():
+        _pinned(got, doc[row][0], f"declared {row}")
+    declared = parameters_of(pb, res.declared)
     for name, ref in PUBLISHED.items():
-        assert p[name] == pytest.approx(ref, rel=0.05), name
+        assert declared[name] == pytest.approx(ref, rel=PUBLISHED_REL), name
+    # the numbers of the prose: noise floor, step-2 viscous coefficients and offset
+    text = " ".join(_doc_section().split())
+    _pinned([res.noise_before["nrmse_floor"]], re.search(r"Noise floor estimate ([\d.]+)", text)[1], "floor")
+    step2 = parameters_of(pb, res.stages[2])
+    cv, dcv2 = step2["viscous_friction_Ns_m"], step2["viscous_asymmetry_Ns_m"]
+    cell = re.search(r"viscous coefficients are ([\d.]+ / [\d.]+) N s/m", text)[1]
+    _pinned([cv + dcv2, cv - dcv2], cell, "step-2 viscous")
+    cell = re.search(r"offset moves from (-[\d.]+ to -[\d.]+) N", text)[1]
+    _pinned([parameters_of(pb, res.stages[1])["offset_N"], step2["offset_N"]], cell, "offsets")
 
 
 def test_brfd_loads():
@@ -63,9 +182,6 @@ def test_brfd_loads():
 _CL_POSITION_BOUND_M = 3e-6  # mass x 1.1 already exceeds it (3.4 / 4.4 um)
 _CL_FORCE_BOUND = {"fit": 0.055, "held_out": 0.060}  # below the published 5.848 / 8.94 %
 _OL_POSITION_BOUND_M = {"fit": 6.5e-3, "held_out": 10e-3}  # viscous x 1.1 exceeds it (12 mm)
-# the effects `identify` adds on EMPS, in its order (docs §5); refitted here one by one exactly
-# as the loop does, instead of running the whole candidate search (minutes)
-_FINAL_SEQUENCE = ("motor_lag", "asymmetric_friction", "stribeck_friction")
 
 
 def test_emps_protocol_simulation_is_exact_on_a_linear_drive():
@@ -107,7 +223,7 @@ def test_emps_protocol_simulation_is_exact_on_a_linear_drive():
 
 @pytest.fixture(scope="module")
 def emps_loops():
-    _need(EMPS)
+    _need_emps()
     from atid_jax.identify import emps_protocol as ep
 
     ds = load_dataset(EMPS)
@@ -146,7 +262,16 @@ def test_emps_protocol_published_model_reproduces_measured_position(emps_loops):
     assert any("open-loop" in v for v in _protocol_violations(viscous, loops))
 
 
+def _doc_trace() -> tuple[str, ...]:
+    """The effects of the doc's trace table, in its order (what `identify` adds on EMPS: checked
+    against the loop by test_emps_loop_traces_residual)."""
+    return tuple(r[1] for r in _doc_table("step") if r[0].isdigit() and r[0] != "0")
+
+
 def _declared_and_final(ds):
+    """The declared and final stages, refitted one effect at a time in the doc's order exactly as
+    the loop does, instead of the whole candidate search (which another xdist worker may be
+    running for the trace test)."""
     from types import SimpleNamespace
 
     from atid_jax.identify.loop import _score, _starts
@@ -154,7 +279,7 @@ def _declared_and_final(ds):
     pb = prepare(ds, Settings())
     r, on = _fit_with(pb, (), pb.theta_start, None, None)
     stage = declared = _score(pb, r.theta, on, "declared", (), r.rss)
-    for name in _FINAL_SEQUENCE:
+    for name in _doc_trace():
         r, on = _fit_with(pb, stage.effects, stage.theta, name, _starts(pb, name, stage))
         effects = (*stage.effects, name)
         stage = _score(pb, r.theta, on, f"+{name}", effects, r.rss)
@@ -166,7 +291,7 @@ def test_emps_protocol_errors_declared_and_final(emps_loops):
 
     ds, _ = emps_loops
     errs = ep.protocol_errors(_declared_and_final(ds))
-    assert errs["final_effects"] == list(_FINAL_SEQUENCE)
+    assert errs["final_effects"] == list(_doc_trace()) == ["motor_lag", "asymmetric_friction", "stribeck_friction"]
     m = errs["models"]
     for label in ("declared", "final", "published"):
         for role in ("fit", "held_out"):

@@ -51,8 +51,9 @@ def test_the_calibrated_quarter_car_rides_like_the_truth(bench, tmp_path):
         lo, hi = estimate(truth[k]).ci95
         assert lo <= float(np.mean(calibrated[k])) <= hi, k  # within the truth's CI
     # on the same roads (paired), far closer than the declared actuator
-    err_cal = {k: abs(estimate(calibrated[k] / truth[k]).mean - 1) for k in truth}
-    decl = {k: estimate(declared[k] / truth[k]) for k in truth}
+    checked = ("rms_body_acc_m_s2", "rms_tire_load_N", "rms_motor_speed_rad_s")  # nonzero: ratios exist
+    err_cal = {k: abs(estimate(calibrated[k] / truth[k]).mean - 1) for k in checked}
+    decl = {k: estimate(declared[k] / truth[k]) for k in checked}
     assert err_cal["rms_body_acc_m_s2"] < 1e-3 and err_cal["rms_tire_load_N"] < 1e-3
     for k in ("rms_body_acc_m_s2", "rms_motor_speed_rad_s"):
         assert not decl[k].ci95[0] <= 1.0 <= decl[k].ci95[1], k  # the effect is visible on the road

@@ -1,12 +1,14 @@
 """The exact non-smooth reference (atid_jax.reference) and the smoothing error it measures.
 
-(a) the smoothed JAX model with tiny widths agrees with the reference (< 1 % on RMS metrics);
-(b) the config's default widths are within 1 % of the reference (fails if the widths in
-    configs/paper.toml are too wide: that is its purpose);
+(a) the smoothed JAX model with tiny widths agrees with the reference;
+(b) the config's default widths are within 0.05 % of the reference on all six RMS metrics, two
+    seeds, the whole window and every 1 s window (SF, r = 300 kg; fails if the widths in
+    configs/paper.toml are too wide: that is its purpose), and the widths they replaced fail it;
 (c) the stick-slip machinery against a hand-solved 1-DOF Coulomb oscillator;
 plus the reference's own consistency: its vector field equals `evaluate(exact=True)` in every
 slip mode, the stuck-mode constraint equations, the state maps, the road, the power balance.
-PF versions of (a)/(b) are marked slow (the PF JAX solve is the expensive part).
+PF and passive versions of (a)/(b), at 1 seed, 1 s and a 1 % bound, are marked slow (the PF JAX
+solve is the expensive part).
 """
 
 from __future__ import annotations
@@ -21,11 +23,10 @@ from scipy.optimize import brentq
 
 from atid_jax import reference as ref
 from atid_jax.config import load_config
-from atid_jax.metrics import per_seed_metrics
+from atid_jax.metrics import METRICS
 from atid_jax.road import generate
 from atid_jax.suspension import evaluate
 
-RMS_CHECKED = ("rms_body_acc_m_s2", "rms_tire_load_N", "rms_suspension_travel_m", "rms_power_W")
 SHORT = ["solver.duration_s=2.0", "solver.transient_s=1.0"]
 # the reference solves the resolved equations; its comparisons here are the resolved model's
 # smoothing (the reduced model against the same reference: tests/test_reduced.py)
@@ -261,52 +262,94 @@ def test_reference_rejects_linear():
 # ---------------------------------------------------------------------------------------------
 
 TINY = 0.01  # factor on every width for (a)
+# The widths of configs/paper.toml before docs/smoothing.md chose candidate D ("x1" there), in
+# `reference.WIDTH_FIELDS` order: the bound of (b) must reject them, or it would not be a test.
+OLD_WIDTHS = np.array([0.5, 0.5, 1.0, 1.0, 0.05])
+# (b) at the size docs/smoothing.md states it: every RMS metric, two road seeds, over the whole
+# window after the transient and over each of its 1 s sub-windows (the smoothing error gathers
+# around stick phases, so a short window is the sensitive one)
+SEEDS = (0, 1)
+WINDOW_S = 1.0
+FULL = ["solver.duration_s=3.0", "solver.transient_s=1.0"]
+SMOOTHING_BOUND = 5e-4  # relative; docs/smoothing.md: <= 0.019 % measured with D, 1.8 % with x1
 
 
-def _compare(model, p):
-    """Relative errors of the smoothed model (tiny widths; the config's widths) against the
-    reference, road seed 0, at p's control gain."""
+def _window_rms(x, n_win: int) -> np.ndarray:
+    """RMS of the whole last axis and of each of its `n_win` equal windows: (..., 1 + n_win)."""
+    return np.concatenate([ref.window_rms(x, 1), ref.window_rms(x, n_win)], -1)
+
+
+def _compare(model, p, seeds=(0,), width_sets=None):
+    """Relative errors of the smoothed model against the exact reference at p's control gain.
+
+    Returns {label: {metric: (seeds, 1 + windows) array}} for the width sets `width_sets`
+    ({label: widths}; default: tiny and the config's), over every RMS metric of
+    `atid_jax.metrics.METRICS` whose exact value is nonzero; column 0 is the whole window after
+    the transient, the others its `WINDOW_S` sub-windows.
+    """
     widths = ref.widths_of(p)
+    width_sets = width_sets or {"tiny": widths * TINY, "config": widths}
+    labels = list(width_sets)
     solve_batch = ref.make_smoothed_solver(model, p)
-    r_kg = float(p.control.r_kg)
-    run = solve_batch(np.stack([widths * TINY, widths]), np.full(2, r_kg), np.zeros(2, dtype=int))
+    rows = [(lab, s) for s in seeds for lab in labels]
+    run = solve_batch(np.stack([width_sets[lab] for lab, _ in rows]), np.full(len(rows), float(p.control.r_kg)),
+                      np.array([s for _, s in rows]))
     assert np.all(np.asarray(run.result) == 0)
-    m = {k: np.asarray(v) for k, v in per_seed_metrics(run.channels).items()}
-    exact = per_seed_metrics(ref.simulate_exact_seed(model, p, 0, rtol=1e-6).channels)
-    keys = [k for k in RMS_CHECKED if float(exact[k]) != 0.0]
-    return {label: {k: ref.relative_error(m[k][i], exact[k]) for k in keys}
-            for i, label in enumerate(["tiny", "config"])}
+    n_win = max(1, round((p.solver.duration_s - p.solver.transient_s) / WINDOW_S))
+    exact = [ref.simulate_exact_seed(model, p, s, rtol=1e-6).channels for s in seeds]
+    out = {lab: {} for lab in labels}
+    for key, (ch, stat) in METRICS.items():
+        if stat != "rms":
+            continue
+        ex = np.stack([_window_rms(e[ch], n_win) for e in exact])  # (seeds, 1 + n_win)
+        if np.any(ex == 0.0):  # e.g. the motor torque of the passive suspension
+            continue
+        sm = _window_rms(np.asarray(run.channels[ch]), n_win)  # (rows, 1 + n_win)
+        for lab in labels:
+            idx = [i for i, (lb, _) in enumerate(rows) if lb == lab]
+            out[lab][key] = np.abs(sm[idx] - ex) / np.abs(ex)
+    return out
+
+
+def _worst(errs: dict) -> dict:
+    return {k: float(v.max()) for k, v in errs.items()}
 
 
 @pytest.fixture(scope="module")
 def sf_errors():
-    return _compare("sf", _config())
+    p = load_config(None, overrides=[*FULL, *RESOLVED])
+    widths = ref.widths_of(p)
+    return _compare("sf", p, SEEDS, {"tiny": widths * TINY, "config": widths, "old": OLD_WIDTHS})
 
 
 def test_a_tiny_widths_agree_with_reference_sf(sf_errors):
-    errs = sf_errors["tiny"]
-    assert "rms_power_W" in errs
-    assert max(errs.values()) < 0.01, errs
+    errs = _worst(sf_errors["tiny"])
+    assert "rms_power_W" in errs and len(errs) == 6  # every RMS metric is checked
+    assert max(errs.values()) < SMOOTHING_BOUND, errs
 
 
-def test_b_config_widths_within_one_percent_sf(sf_errors):
-    errs = sf_errors["config"]
-    assert max(errs.values()) < 0.01, (
+def test_b_config_widths_within_bound_sf(sf_errors):
+    """The configs/paper.toml widths: every RMS metric within 0.05 % of the exact reference on
+    2 seeds, over 2 s and over each 1 s window; the bound rejects the widths it replaced."""
+    errs = _worst(sf_errors["config"])
+    assert max(errs.values()) < SMOOTHING_BOUND, (
         f"the configs/paper.toml smoothing widths give {errs} relative error vs the exact "
-        "reference (> 1 %); see docs/smoothing.md for widths that meet it"
+        f"reference (> {SMOOTHING_BOUND}); see docs/smoothing.md for widths that meet it"
     )
+    old = _worst(sf_errors["old"])
+    assert max(old.values()) > 4 * SMOOTHING_BOUND, old  # the bound can fail
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("r_kg", [0.0, 300.0])
 def test_ab_pf(r_kg):
     errs = _compare("pf", _config(f"control.r_kg={r_kg}"))
-    assert max(errs["tiny"].values()) < 0.01, errs
-    assert max(errs["config"].values()) < 0.01, errs
+    assert max(_worst(errs["tiny"]).values()) < 0.01, errs
+    assert max(_worst(errs["config"]).values()) < 0.01, errs
 
 
 @pytest.mark.slow
 def test_b_config_widths_passive_sf():
     errs = _compare("sf", _config("control.r_kg=0.0"))
-    assert max(errs["tiny"].values()) < 0.01, errs
-    assert max(errs["config"].values()) < 0.01, errs
+    assert max(_worst(errs["tiny"]).values()) < 0.01, errs
+    assert max(_worst(errs["config"]).values()) < 0.01, errs

@@ -3,7 +3,7 @@
 1. Its scalar right-hand side equals `atid_jax.suspension.evaluate(...)[0]` of the resolved
    sf and pf models at random states (1e-10 relative), and its outputs the `Quantities`;
    its road, initial state and save times are the repo's.
-2. A short solve (0.3 s, transient 0.1 s) gives every metric within 0.1 % of the diffrax solve
+2. A short solve (0.3 s, transient 0.1 s) gives every metric within 1e-4 of the diffrax solve
    of the same road (`atid_jax.simulate.solve`, tsit5) and of the NumPy port
    (benchmarks/scipy_model.py, RK45 at the same tolerances).
 3. The same for the reduced equations (`stiff_modes = "reduced"`): right-hand side and outputs
@@ -128,7 +128,8 @@ def test_lean_short_solve_agrees(model):
     ref = {k: float(v) for k, v in per_seed_metrics(run.channels).items()}
     assert set(ref) == set(lean.METRICS)
     for k in lean.METRICS:
-        assert out[k] == pytest.approx(ref[k], rel=1e-3), ("diffrax", k)
+        # measured at rtol 1e-6: 2.4e-5 (sf), 3.1e-6 (pf); two integrators' errors, ~1e-5 each
+        assert out[k] == pytest.approx(ref[k], rel=1e-4), ("diffrax", k)
 
     if model == "sf":  # the NumPy port, the same RK45 (cheap for sf only)
         from scipy_model import NumpyRoad, solve_scipy
@@ -137,7 +138,7 @@ def test_lean_short_solve_agrees(model):
         assert port.success, port.message
         m = per_seed_metrics({k: jnp.asarray(v) for k, v in port.channels.items()})
         for k in lean.METRICS:
-            assert out[k] == pytest.approx(float(m[k]), rel=1e-3), ("scipy_model", k)
+            assert out[k] == pytest.approx(float(m[k]), rel=1e-4), ("scipy_model", k)  # measured 1.6e-5
 
 
 # --- the reduced equations ----------------------------------------------------------------------

@@ -3,7 +3,9 @@
 1. Its right-hand side equals `atid_jax.suspension.evaluate` at random states (1e-10 relative),
    and so do its output channels;
 2. a short solve with solve_ivp agrees with the diffrax Monte-Carlo on every RMS metric
-   within 0.5 %.
+   within 3e-5 relative (measured at rtol 1e-6: sf RK45 3.1e-6, sf LSODA 4.8e-6, pf RK45
+   1.3e-7; each integrator's own error is ~1e-6 there, while a modelling slip such as dropping
+   the node's inertia correction moves the RMS tyre load by ~0.7 %).
 """
 
 from __future__ import annotations
@@ -113,4 +115,4 @@ def test_short_solve_agrees(model, duration, methods):
         m = per_seed_metrics({k: jnp.asarray(v) for k, v in run.channels.items()})
         for k in RMS_KEYS:
             ref = float(jax_metrics[k][0])
-            assert float(m[k]) == pytest.approx(ref, rel=5e-3), (method, k)
+            assert float(m[k]) == pytest.approx(ref, rel=3e-5), (method, k)

@@ -45,13 +45,14 @@ def sf_fd():
 
 
 def test_sf_gradient_matches_central_differences(sf_fd):
-    # AD at rtol 1e-8 (measured within 0.3 % of FD) vs central differences at rtol 1e-10
+    # AD at rtol 1e-8 vs central differences at rtol 1e-10: measured within 0.29 % (d rms power /
+    # d lead), the "0.1 - 0.5 % at 1e-8" of docs/sensitivity.md, so the bound is 0.5 %
     assert sf_fd["solver"]["rtol"] == 1e-8 and sf_fd["fd_method"]["rtol"] == 1e-10
     for m in METRICS:
         g, fd = sf_fd["metrics"][m]["gradient"], sf_fd["metrics"][m]["fd"]
         for n in SF_PARAMS:
             assert fd[n] != 0.0 and math.isfinite(fd[n])
-            assert g[n] == pytest.approx(fd[n], rel=1e-2), (m, n)
+            assert g[n] == pytest.approx(fd[n], rel=5e-3), (m, n)
             assert sf_fd["fd_method"]["steps"][n]["stencil"] == "central-log"
     # the signs the physics gives: more Coulomb friction, more body acceleration; more r, less
     assert sf_fd["metrics"]["rms_body_acc_m_s2"]["gradient"]["screw.static_friction_Nm"] > 0

@@ -95,19 +95,24 @@ def sweep_csv(result) -> str:
     return buf.getvalue()
 
 
-def write_outputs(result, out: str | Path, study=None, stem: str | None = None) -> dict[str, str]:
-    """Figures (ratio, characteristics), CSV and JSON of a sweep into `out`; returns the paths."""
-    from .. import plots
-    from ..provenance import provenance
-
+def output_paths(result, out: str | Path, stem: str | None = None) -> dict[str, Path]:
+    """The files `write_outputs` writes for `result` into `out`, by kind."""
     out = Path(out)
     stem = stem or f"sweep_{result.model}_{result.param.replace('.', '_')}"
-    paths = {
+    return {
         "json": out / f"{stem}.json",
         "csv": out / f"{stem}.csv",
         "ratio_figure": out / f"{stem}_ratio.png",
         "characteristics_figure": out / f"{stem}_characteristics.png",
     }
+
+
+def write_outputs(result, out: str | Path, study=None, stem: str | None = None) -> dict[str, str]:
+    """Figures (ratio, characteristics), CSV and JSON of a sweep into `out`; returns the paths."""
+    from .. import plots
+    from ..provenance import provenance
+
+    paths = output_paths(result, out, stem)
     obj = result.to_json(include_frf=True)
     obj["provenance"] = provenance(result.params)
     write_json_atomic(paths["json"], obj)
@@ -119,8 +124,9 @@ def write_outputs(result, out: str | Path, study=None, stem: str | None = None) 
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..distributed import is_writer, sweep  # studies.sweep, its values split over the processes
     from ..provenance import provenance
-    from ..studies import RATIO_METRICS, parse_values, reference_model, sweep
+    from ..studies import RATIO_METRICS, parse_values, reference_model
 
     values = parse_values(args.param, args.values)  # ConfigError naming field / value / rule
     reference_model(args.model, args.param)
@@ -139,8 +145,13 @@ def run(args: argparse.Namespace) -> int:
     )
     if result.resumed_chunks:
         print(f"resumed {result.resumed_chunks} finished chunk(s) from {checkpoint}", file=sys.stderr)
-    files = write_outputs(result, args.out, _study_for(args.model, args.param)) if args.out else {}
-    if checkpoint is not None:
+    # several processes (docs/sharding.md): each holds the whole result and process 0 writes it;
+    # every chunk was saved before the results were gathered, so it may clear them all
+    files = {}
+    if args.out:
+        files = (write_outputs(result, args.out, _study_for(args.model, args.param)) if is_writer()
+                 else {k: str(v) for k, v in output_paths(result, args.out).items()})
+    if checkpoint is not None and is_writer():
         clear_chunks(checkpoint)  # every result is computed (and written): nothing left to resume
     if args.json:
         obj = result.to_json(include_frf=False)

@@ -5,6 +5,7 @@ Modules (one concept each):
 
     io          dataset reading and validation (manifest.toml + CSV records)
     emps, brfd  adapters for the real datasets of ../shared/data/real
+    fetch       named public datasets (emps): the ../shared copy, a user cache, or a download with a pinned sha256
     emps_protocol  EMPS on the benchmark's own protocol: forward simulation, position and force errors
     preprocess  smoothing filter and derivatives (the well-posed rigid-contact formulation)
     drive       the declared bench models (drive, sf, pf) built from atid_jax.elements

@@ -1,11 +1,13 @@
 """``python -m atid_jax identify DATASET --out DIR``: the whole identification loop.
 
-Reads the dataset (manifest folder, or the EMPS / BRFD folders of ../shared/data/real), fits
-the declared model, traces the held-out residual to the library effects, adds those that
-explain it, and writes DIR/report.json (atomically), DIR/calibrated.toml (the identified actuator
-as a config overlay, `atid_jax.identify.calibrate`) and four PNG figures; a summary goes to
-stdout (``--json``: the report itself). Bad input raises `DatasetError` / `ConfigError`, which
-the CLI prints as one line with exit code 2.
+Reads the dataset (manifest folder, the EMPS / BRFD folders of ../shared/data/real, or the name
+``emps``: the ../shared copy, else the user cache, else a download pinned by sha256 into it,
+`atid_jax.identify.fetch`), fits the declared model, traces the held-out residual to the library
+effects, adds those that explain it, and writes DIR/report.json (atomically), DIR/calibrated.toml
+(the identified actuator as a config overlay, `atid_jax.identify.calibrate`) and four PNG
+figures; a summary goes to stdout (``--json``: the report itself). Bad input, a failed download
+included, raises `DatasetError` / `ConfigError`, which the CLI prints as one line with exit
+code 2.
 """
 
 from __future__ import annotations
@@ -40,7 +42,9 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "dataset",
         metavar="DATASET",
-        help="dataset folder with manifest.toml (or the EMPS / BRFD folder of ../shared/data/real)",
+        help="dataset folder with manifest.toml (or the EMPS / BRFD folder of ../shared/data/real), or "
+        "the name 'emps': the EMPS benchmark from ../shared when present, else from the user cache "
+        "($ATID_JAX_DATA or ~/.cache/atid-jax), downloaded there once (1.3 MB, sha256-pinned)",
     )
     p.add_argument(
         "--out", required=True, metavar="DIR", help="output folder for report.json and the figures"
@@ -67,8 +71,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a folder")
-    dataset = load_dataset(args.dataset)
     log = None if args.quiet or args.json else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    dataset = load_dataset(args.dataset, log=log)
     result = identify(dataset, settings, log=log)
     entries = calibrated_entries(result)
     extra = {"calibrated_overlay": [dataclasses.asdict(x) for x in entries]}

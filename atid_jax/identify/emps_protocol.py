@@ -69,6 +69,14 @@ and effects with a state of their own along the record (a model with them is ref
 (left out, with a note).
 
 Units: positions m, velocities m/s, forces N, voltages V, times s.
+
+Why one module of this size: it is the benchmark's one protocol. The published figures and
+controller constants, the forward model, each record's loop and the error figures the benchmark
+defines are read together to check a number against the PDF, and the forward model and the
+error figures share `DriveModel`, `Loop` and the 20-sample start window. About 80 of its lines
+are this description: the sources (page, equation and figure for every number) and the model,
+which belong beside the code that uses them. Of the package, only `identify.command` imports the
+module (`protocol_errors`, `summary_line`).
 """
 
 from __future__ import annotations

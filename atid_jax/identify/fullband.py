@@ -46,6 +46,14 @@ the filter edges): raw NRMSE (the force as recorded) and in-band NRMSE (both sid
 the analysis band f_a), each with its ratio to the noise floor: white noise of level S_0 (the
 least of the measured force's top-band level and the refined residual's) gives
 NRMSE_floor = sqrt(S_0 f_N) / F_rms raw and sqrt(S_0 f_N mean|L_a|^2) / (L_a F)_rms in band.
+
+Why one module of this size: it is one stage, and its parts serve only it. The sampled motion
+drives this stage's simulator, the residual and its Jacobian are the stage's one compiled
+program, `_Fit` is the Levenberg-Marquardt around that program, and `refine` runs the fit, the
+tests of the effects and the scores with the same window, weights and noise floor. The
+constants below (bounds, the stopping and stall rules, the mode scan) tie the fit and the
+pruning together. Of the package, only `loop.py` imports the module (`refine`, `FullBandResult`).
+About 55 of its lines are this description.
 """
 
 from __future__ import annotations

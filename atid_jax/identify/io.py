@@ -17,7 +17,8 @@ row r is on line r + 1).
 
 `load_dataset` also recognises the two real datasets of ../shared/data/real that are not in this
 format and reads them through their adapters (`atid_jax.identify.emps`,
-`atid_jax.identify.brfd`).
+`atid_jax.identify.brfd`), and takes the name of a public dataset (``"emps"``) in place of a
+folder (`atid_jax.identify.fetch`: the ../shared copy, the user cache, or a pinned download).
 """
 
 from __future__ import annotations
@@ -268,13 +269,22 @@ def _check_roles(ds: Dataset, where: str) -> None:
         )
 
 
-def load_dataset(path: str | Path) -> Dataset:
-    """Read a dataset folder (manifest format, or the EMPS / BRFD real data through adapters)."""
-    path = Path(path)
+def load_dataset(path: str | Path, log=None) -> Dataset:
+    """Read a dataset folder (manifest format, or the EMPS / BRFD real data through adapters).
+
+    `path` may also be the name of a public dataset (``"emps"``) that is not a path here: its
+    files are then found on disk or downloaded, pinned by sha256 (`atid_jax.identify.fetch`;
+    `log` gets a line per download).
+    """
+    from . import fetch
+
+    path = fetch.resolve(path, log)
     if path.is_file() and path.name == "manifest.toml":
         path = path.parent
     if not path.exists():
-        raise DatasetError(f"{path}: dataset folder not found")
+        raise DatasetError(
+            f"{path}: dataset folder not found (nor a known dataset name: {', '.join(fetch.DATASETS)})"
+        )
     if not path.is_dir():
         raise DatasetError(f"{path}: expected a dataset folder (with manifest.toml)")
     if (path / "manifest.toml").exists():
