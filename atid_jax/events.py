@@ -18,10 +18,9 @@ Lead-in: the car starts at rest at its static equilibrium on the flat road
 t = 0 and shows the rest state before the event. It must last at least `MIN_LEAD_IN_SAMPLES`
 road samples.
 
-One deterministic solve (`trace`: a `diffrax.diffeqsolve` with the same solver, tolerances and
-step-size control as `atid_jax.simulate.solve`, its steps capped at one road sample (on the flat
-lead-in the error estimate is zero and a step would grow past the event), saving the state
-instead of the outputs; every
+One deterministic solve (`trace`: `atid_jax.simulate.solve` with `states=True` and
+`dtmax_s` = one road sample, because on the flat lead-in the error estimate is zero and a step
+would grow past the event), saving the state instead of the outputs; every
 `Quantities` channel is then evaluated from the saved state by `suspension.evaluate`, the one
 source of the outputs). The state is needed for what no channel carries: the screw-nut contact,
 the planet meshes and the screw's stick state. Outputs at every road sample
@@ -69,7 +68,6 @@ import math
 from pathlib import Path
 from typing import NamedTuple
 
-import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -83,8 +81,8 @@ from .errors import ConfigError
 from .files import write_bytes_atomic, write_text_atomic
 from .params import Params
 from .road import RoadSignal
-from .simulate import Run, check_run, make_solver, result_code
-from .suspension import evaluate, initial_state, is_reduced, reduced_mesh
+from .simulate import Run, check_run, solve
+from .suspension import evaluate, is_reduced, reduced_mesh
 
 __all__ = [
     "KINDS",
@@ -114,7 +112,6 @@ MIN_LEAD_IN_SAMPLES = 2  # Catmull-Rom reads two samples on each side: keep them
 # event outputs per road sample: 1, the most `config` allows a run (solver.save_rate_hz <= 1 /
 # road.sample_interval_s); 4 moved every peak by < 0.05 % and no closure count (docs/events.md)
 OUTPUTS_PER_ROAD_SAMPLE = 1
-_DT0_S = 1e-4  # first trial step, as `simulate.solve`
 
 
 @dataclasses.dataclass(frozen=True)
@@ -202,23 +199,12 @@ class Trace(NamedTuple):
 @functools.partial(jax.jit, static_argnames=("model",))
 def _solve_states(model: str, p: Params, road: RoadSignal):
     """The states at `save_times(p.solver)`, their derivatives and every output channel."""
-    s = p.solver
-    solver, _ = make_solver(s)
     # steps no longer than one road sample: on a flat lead-in the error estimate is zero and an
     # adaptive step would otherwise grow past the whole event
-    controller = dfx.PIDController(rtol=s.rtol, atol=s.atol, dtmax=road.dt_s)
-    ts = jnp.asarray(save_times(s))
-
-    def field(t, y, args):
-        return evaluate(model, t, y, p, road)[0]
-
-    sol = dfx.diffeqsolve(
-        dfx.ODETerm(field), solver, t0=0.0, t1=s.duration_s, dt0=_DT0_S,
-        y0=initial_state(model, p, road.elevation(0.0)), saveat=dfx.SaveAt(ts=ts),
-        stepsize_controller=controller, max_steps=s.max_steps, throw=False,
-    )
-    dys, q = jax.vmap(lambda t, y: evaluate(model, t, y, p, road))(ts, sol.ys)
-    return ts, sol.ys, dys, q._asdict(), result_code(sol.result), sol.stats["num_steps"]
+    run = solve(model, p, road, dtmax_s=road.dt_s, states=True)
+    ts = jnp.asarray(save_times(p.solver))
+    dys, q = jax.vmap(lambda t, y: evaluate(model, t, y, p, road))(ts, run.channels)
+    return ts, run.channels, dys, q._asdict(), run.result, run.num_steps
 
 
 def _state_layout(model: str, p: Params) -> int:

@@ -53,10 +53,10 @@ __all__ = [
 ]
 
 
-def make_solver(s: Solver) -> tuple[dfx.AbstractSolver, dfx.PIDController]:
+def make_solver(s: Solver, dtmax_s: float | None = None) -> tuple[dfx.AbstractSolver, dfx.PIDController]:
     """The diffrax solver and step-size controller named by the config (for `solve`, the bench
-    and the power audit; the engine has its own PI controller)."""
-    return engine.make_solver(s), dfx.PIDController(rtol=s.rtol, atol=s.atol)
+    and the power audit; the engine has its own PI controller); dtmax_s caps the step (s)."""
+    return engine.make_solver(s), dfx.PIDController(rtol=s.rtol, atol=s.atol, dtmax=dtmax_s)
 
 
 # diffrax.RESULTS by name (its public attributes) and the words the messages use; a solve's
@@ -95,22 +95,30 @@ def result_code(result) -> Array:
 class Run(NamedTuple):
     """Saved channels (each (..., n_times)) and solver diagnostics for one batch of solves."""
 
-    channels: dict[str, Array]
+    channels: dict[str, Array] | Array  # the (..., n_times, n_state) states for `solve(states=True)`
     result: Array  # per solve: the index of its diffrax RESULTS name in RESULT_CAUSES (0 = success)
     num_steps: Array
 
 
+DT0_S = 1e-4  # the first trial step, s; the controller adapts it within a few steps
+
+
 def solve(
     model: str, p: Params, road: road_mod.RoadSignal, exact: bool = False,
-    adjoint: dfx.AbstractAdjoint | None = None,
+    adjoint: dfx.AbstractAdjoint | None = None, dtmax_s: float | None = None, states: bool = False,
 ) -> Run:
     """One solve: road of one seed, one parameter set. Pure and jittable.
 
+    Saved at `save_times(p.solver)`: every output channel (`Run.channels`, a dict of the
+    `Quantities` fields), or with `states=True` the state vectors themselves (`Run.channels`
+    is then the (T, n_state) array), for callers that rebuild internal quantities (events).
     adjoint: how diffrax differentiates the solve; None is diffrax's default
     (`RecursiveCheckpointAdjoint`, reverse mode); `diffrax.ForwardMode()` for `jax.jvp` /
-    `jax.jacfwd` (cheaper for a few parameters: benchmarks/gradients.py)."""
+    `jax.jacfwd` (cheaper for a few parameters: benchmarks/gradients.py).
+    dtmax_s: a cap on the step, s (None: none); e.g. one road sample, so that the steps cannot
+    grow over a flat lead-in, where the error estimate is zero, past a short event."""
     s = p.solver
-    solver, controller = make_solver(s)
+    solver, controller = make_solver(s, dtmax_s)
     ts = jnp.asarray(save_times(s))
 
     def field(t, y, args):
@@ -124,9 +132,9 @@ def solve(
         solver,
         t0=0.0,
         t1=s.duration_s,
-        dt0=1e-4,
+        dt0=DT0_S,
         y0=initial_state(model, p, road.elevation(0.0)),
-        saveat=dfx.SaveAt(ts=ts, fn=out),
+        saveat=dfx.SaveAt(ts=ts) if states else dfx.SaveAt(ts=ts, fn=out),
         stepsize_controller=controller,
         max_steps=s.max_steps,
         throw=False,

@@ -332,11 +332,12 @@ def test_b_config_widths_within_bound_sf(sf_errors):
     """The configs/paper.toml widths: every RMS metric within 0.05 % of the exact reference on
     2 seeds, over 2 s and over each 1 s window; the bound rejects the widths it replaced."""
     errs = _worst(sf_errors["config"])
+    old = _worst(sf_errors["old"])
+    print({k: f"config {errs[k]:.2e} old {old[k]:.2e}" for k in errs})  # the measured errors (pytest -s)
     assert max(errs.values()) < SMOOTHING_BOUND, (
         f"the configs/paper.toml smoothing widths give {errs} relative error vs the exact "
         f"reference (> {SMOOTHING_BOUND}); see docs/smoothing.md for widths that meet it"
     )
-    old = _worst(sf_errors["old"])
     assert max(old.values()) > 4 * SMOOTHING_BOUND, old  # the bound can fail
 
 

@@ -1,6 +1,6 @@
 """The report's findings (`atid_jax.commands._report_findings`) on hand-built facts: which
 nonlinearity dominates, what counts as negligible, the changes from a default, the body-mode peak,
-and the monotone trends of the operating conditions (`_operating._monotone`). No solves."""
+and the monotone trends of the operating conditions (`monotone`). No solves."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from atid_jax.commands import _operating as op
 from atid_jax.commands import _report_findings as fnd
 from atid_jax.commands import _report_markdown as md
 from atid_jax.metrics import Estimate
@@ -147,4 +146,4 @@ def test_peak_is_the_largest_gain_inside_the_body_mode_band():
     ([0.1, 0.2], 0), ([0.1, NAN, 0.3], 0),  # fewer than 3 points, or a failed one
 ])
 def test_a_trend_over_conditions_is_strictly_monotone_over_three_points_or_more(values, expected):
-    assert op._monotone(values) == expected
+    assert fnd.monotone(values) == expected

@@ -127,8 +127,9 @@ def test_lean_short_solve_agrees(model):
     assert int(run.result) == 0
     ref = {k: float(v) for k, v in per_seed_metrics(run.channels).items()}
     assert set(ref) == set(lean.METRICS)
+    # measured at rtol 1e-6: 2.4e-5 (sf), 3.1e-6 (pf); two integrators' errors, ~1e-5 each
+    print(model, f"lean vs diffrax: {max(abs(out[j] / ref[j] - 1) for j in lean.METRICS if ref[j]):.2e}")
     for k in lean.METRICS:
-        # measured at rtol 1e-6: 2.4e-5 (sf), 3.1e-6 (pf); two integrators' errors, ~1e-5 each
         assert out[k] == pytest.approx(ref[k], rel=1e-4), ("diffrax", k)
 
     if model == "sf":  # the NumPy port, the same RK45 (cheap for sf only)

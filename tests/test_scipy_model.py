@@ -113,6 +113,8 @@ def test_short_solve_agrees(model, duration, methods):
         run = solve_scipy(model, p, road, method)
         assert run.success, run.message
         m = per_seed_metrics({k: jnp.asarray(v) for k, v in run.channels.items()})
+        errs = {k: abs(float(m[k]) / float(jax_metrics[k][0]) - 1) for k in RMS_KEYS if float(jax_metrics[k][0])}
+        print(model, method, f"largest relative difference {max(errs.values()):.2e}")  # pytest -s
         for k in RMS_KEYS:
             ref = float(jax_metrics[k][0])
             assert float(m[k]) == pytest.approx(ref, rel=3e-5), (method, k)

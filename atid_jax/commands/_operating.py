@@ -28,7 +28,8 @@ import numpy as np
 from ..metrics import estimate_or_nan as _estimate
 from ..metrics import paired as _paired
 from ..params import ISO_8608_CLASSES, Params
-from .report import _d, _dci
+from . import _report_findings as fnd
+from ._report_markdown import _d, _dci
 
 __all__ = [
     "Condition",
@@ -88,11 +89,6 @@ def with_routing(p: Params, routing: str) -> Params:
     return eqx.tree_at(lambda q: q.motor, p, dataclasses.replace(p.motor, routing=routing))
 
 
-def _config_value(p: Params, param: str) -> float:
-    sec, name = param.split(".")
-    return float(getattr(getattr(p, sec), name))
-
-
 def headline(p: Params, seeds, study_keys: Sequence[str], sweep_kw: dict) -> dict:
     """For each study: the ratio at the paper's value, and its paired change from 0 to the paper
     value and to the top of the range (body acceleration and tyre load), as plain floats.
@@ -103,7 +99,7 @@ def headline(p: Params, seeds, study_keys: Sequence[str], sweep_kw: dict) -> dic
     out, failures = {}, []
     for key in study_keys:
         st = STUDIES[key]
-        cfg = _config_value(p, st.param)
+        cfg = float(fnd.config_value(p, st.param))
         nominal = min(st.characteristic_values, key=lambda c: abs(c - cfg))
         values = sorted({min(st.values), nominal, max(st.values)})
         res = run_study(st, p, seeds, values=values, **sweep_kw)
@@ -232,17 +228,8 @@ def _label_order(results: dict[Condition, dict], base: Condition):
     return classes, speeds
 
 
-def _monotone(values: list[float]) -> int:
-    """+1 rising, -1 falling, 0 neither (or fewer than 3 points)."""
-    d = np.diff(values)
-    if len(values) < 3 or not np.all(np.isfinite(d)):
-        return 0
-    return 1 if np.all(d > 0) else (-1 if np.all(d < 0) else 0)
-
-
 def _condition_findings(results: dict[Condition, dict], keys, base: Condition) -> list[str]:
     from ..studies import STUDIES
-    from .report import NEGLIGIBLE
 
     out = []
     dom = {c: _dominant(r, keys) for c, r in results.items()}
@@ -265,16 +252,16 @@ def _condition_findings(results: dict[Condition, dict], keys, base: Condition) -
         trend = []
         for group, word, rising, falling in ((classes, "road class A to D", "grows", "shrinks"),
                                              (speeds, "speed", "grows", "shrinks")):
-            m = _monotone([abs(eff[c]) for c in group])
+            m = fnd.monotone([abs(eff[c]) for c in group])
             if m:
                 trend.append(f"{rising if m > 0 else falling} with the {word}")
         if trend:
             text += "; its size " + " and ".join(trend)
-        small = [abs(e) < NEGLIGIBLE for e in finite.values()]
+        small = [abs(e) < fnd.NEGLIGIBLE for e in finite.values()]
         if all(small):
-            text += f"; negligible (below {NEGLIGIBLE:g}) at every condition"
+            text += f"; negligible (below {fnd.NEGLIGIBLE:g}) at every condition"
         elif any(small):
-            text += ("; negligible at " + ", ".join(c.label for c, e in finite.items() if abs(e) < NEGLIGIBLE)
+            text += ("; negligible at " + ", ".join(c.label for c, e in finite.items() if abs(e) < fnd.NEGLIGIBLE)
                      + " only")
         out.append(text + ".")
     for key, what in (("sf", "SF / linear"), ("pf", "PF / SF")):
@@ -287,8 +274,8 @@ def _condition_findings(results: dict[Condition, dict], keys, base: Condition) -
         text = (f"- The {what} body-acceleration ratio at the paper's values is largest at {hi.label} "
                 f"({_r(ratio[hi]['ratio'], ratio[hi]['ratio_ci95'])}) and smallest at {lo.label} "
                 f"({_r(ratio[lo]['ratio'], ratio[lo]['ratio_ci95'])})")
-        m_class = _monotone([ratio[c]["ratio"] for c in classes])
-        m_speed = _monotone([ratio[c]["ratio"] for c in speeds])
+        m_class = fnd.monotone([ratio[c]["ratio"] for c in classes])
+        m_speed = fnd.monotone([ratio[c]["ratio"] for c in speeds])
         if key == "sf" and m_class < 0 and m_speed < 0:
             text += ("; it falls as the road gets rougher and the car faster, as expected of the screw's "
                      "Coulomb torque, a fixed force and so a larger share of the smaller forces of a smooth or "

@@ -89,6 +89,15 @@ def largest_assumption(asm_facts: dict[str, dict[str, float]]) -> tuple[str, flo
     return param, max(worst.values())
 
 
+def monotone(values: Sequence[float]) -> int:
+    """+1 strictly rising, -1 strictly falling, 0 neither (or fewer than 3 points, or a NaN):
+    a trend over the operating conditions is claimed only over three points or more."""
+    d = np.diff(values)
+    if len(values) < 3 or not np.all(np.isfinite(d)):
+        return 0
+    return 1 if np.all(d > 0) else (-1 if np.all(d < 0) else 0)
+
+
 # --------------------------------------------------------------------------- small helpers
 def config_value(p, param: str):
     """The config's value of `param` ("section.name")."""
