@@ -351,19 +351,24 @@ def run_event(model: str, p: Params, event: Event, duration_s: float | None = No
     return EventResult(event, tr, event_metrics(tr, pe), event.window_s(float(p.road.speed_m_s)))
 
 
-def write_trace(tr: Trace, out_dir: str | Path, title: str, window_s: tuple[float, float] | None = None) -> list[Path]:
+def write_trace(tr: Trace, out_dir: str | Path, title: str, window_s: tuple[float, float] | None = None,
+                write: bool = True) -> list[Path]:
     """DIR/timeseries.npz, DIR/timeseries.csv (``time_s`` and every series, units in the column
-    names) and the figure DIR/timeseries.png (`plots.trace_figure`), each written atomically."""
+    names) and the figure DIR/timeseries.png (`plots.trace_figure`), each written atomically.
+    write=False returns the paths only (a process of a multi-process job other than process 0)."""
     from .plots import save_figure, trace_figure
 
     out_dir = Path(out_dir)
+    names = [out_dir / n for n in ("timeseries.npz", "timeseries.csv", "timeseries.png")]
+    if not write:
+        return names
     cols = {"time_s": tr.time_s, **tr.series}
     buf = io.BytesIO()
     np.savez(buf, **cols)
-    paths = [write_bytes_atomic(out_dir / "timeseries.npz", buf.getvalue())]
+    paths = [write_bytes_atomic(names[0], buf.getvalue())]
     text = io.StringIO()
     np.savetxt(text, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols), comments="",
                fmt="%.10g")
-    paths.append(write_text_atomic(out_dir / "timeseries.csv", text.getvalue()))
-    paths.append(save_figure(trace_figure(tr.time_s, cols, title, window_s), out_dir / "timeseries.png"))
+    paths.append(write_text_atomic(names[1], text.getvalue()))
+    paths.append(save_figure(trace_figure(tr.time_s, cols, title, window_s), names[2]))
     return paths

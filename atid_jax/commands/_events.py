@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 
 from .. import events
+from ..distributed import is_writer
 from ..errors import ConfigError
 from ..params import Params
 from ..provenance import provenance
@@ -99,7 +100,8 @@ def run_event_command(args: argparse.Namespace, params: Params, event: events.Ev
     }
     if args.out:
         title = f"{args.model}: {event.describe()} at {speed:g} km/h"
-        result["out"] = [str(x) for x in events.write_trace(res.trace, args.out, title, res.window_s)]
+        result["out"] = [str(x) for x in events.write_trace(res.trace, args.out, title, res.window_s,
+                                                                      write=is_writer())]
     result["provenance"] = provenance(params)
     if args.json:
         print(json.dumps(result, indent=2, allow_nan=False))
@@ -125,4 +127,4 @@ def write_seed_trace(args: argparse.Namespace, params: Params, seed: int) -> lis
     with runtime_checks_as_errors(args.model, params, getattr(args, "debug", False)):
         tr = events.trace(args.model, params, road, f"on the road of seed {seed}")
     title = f"{args.model}: road seed {seed}, {params.road.iso_class} at {float(params.road.speed_kmh):g} km/h"
-    return [str(x) for x in events.write_trace(tr, Path(args.out), title)]
+    return [str(x) for x in events.write_trace(tr, Path(args.out), title, write=is_writer())]  # once per job
