@@ -27,15 +27,3 @@ def pytest_configure(config):
 
     jax.config.update("jax_compilation_cache_dir", str(JAX_CACHE))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
-
-
-def pytest_collection_modifyitems(config, items):
-    """Tests that share a module-scoped fixture run on one xdist worker (``--dist loadgroup``, set
-    in pyproject.toml): the fixture (a compile, a reference solve, finite differences) is then
-    computed once, not once on each worker the tests happen to be sent to."""
-    for item in items:
-        info = getattr(item, "_fixtureinfo", None)
-        if info is None:
-            continue
-        if any(defs and defs[-1].scope == "module" for defs in map(info.name2fixturedefs.get, info.names_closure)):
-            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
