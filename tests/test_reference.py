@@ -315,25 +315,18 @@ def _worst(errs: dict) -> dict:
     return {k: float(v.max()) for k, v in errs.items()}
 
 
-@pytest.fixture(scope="module")
-def sf_errors():
+def test_ab_sf_widths_within_bound():
+    """(a) the tiny widths and (b) the configs/paper.toml widths: every RMS metric within 0.05 %
+    of the exact reference on 2 seeds, over 2 s and over each 1 s window; the bound rejects the
+    widths they replaced. One test, so that its batch and references run once (not once on each
+    xdist worker, as a shared fixture would)."""
     p = load_config(None, overrides=[*FULL, *RESOLVED])
     widths = ref.widths_of(p)
-    return _compare("sf", p, SEEDS, {"tiny": widths * TINY, "config": widths, "old": OLD_WIDTHS})
-
-
-def test_a_tiny_widths_agree_with_reference_sf(sf_errors):
-    errs = _worst(sf_errors["tiny"])
-    assert "rms_power_W" in errs and len(errs) == 6  # every RMS metric is checked
-    assert max(errs.values()) < SMOOTHING_BOUND, errs
-
-
-def test_b_config_widths_within_bound_sf(sf_errors):
-    """The configs/paper.toml widths: every RMS metric within 0.05 % of the exact reference on
-    2 seeds, over 2 s and over each 1 s window; the bound rejects the widths it replaced."""
-    errs = _worst(sf_errors["config"])
-    old = _worst(sf_errors["old"])
-    print({k: f"config {errs[k]:.2e} old {old[k]:.2e}" for k in errs})  # the measured errors (pytest -s)
+    errors = _compare("sf", p, SEEDS, {"tiny": widths * TINY, "config": widths, "old": OLD_WIDTHS})
+    tiny, errs, old = (_worst(errors[k]) for k in ("tiny", "config", "old"))
+    print({k: f"tiny {tiny[k]:.2e} config {errs[k]:.2e} old {old[k]:.2e}" for k in errs})  # pytest -s
+    assert "rms_power_W" in tiny and len(tiny) == 6  # every RMS metric is checked
+    assert max(tiny.values()) < SMOOTHING_BOUND, tiny
     assert max(errs.values()) < SMOOTHING_BOUND, (
         f"the configs/paper.toml smoothing widths give {errs} relative error vs the exact "
         f"reference (> {SMOOTHING_BOUND}); see docs/smoothing.md for widths that meet it"
