@@ -20,7 +20,7 @@ import numpy as np
 
 from .config import check_field, check_value
 from .errors import ConfigError
-from .params import SECTIONS, Params, rule_of
+from .params import SECTIONS, Params, leaf_getter, rule_of
 
 __all__ = ["parse_param", "parse_values", "reference_model", "numeric_leaves", "batched_params"]
 
@@ -101,9 +101,7 @@ def _depends(model: str, param: str) -> bool:
     return True
 
 
-def _getter(param: str):
-    sec, name = param.split(".")
-    return lambda q: getattr(getattr(q, sec), name)
+_getter = leaf_getter  # q -> q.<section>.<field>
 
 
 def numeric_leaves(p: Params) -> list[str]:

@@ -344,6 +344,13 @@ SECTIONS: dict[str, type[eqx.Module]] = {
 }
 
 
+def leaf_getter(name: str):
+    """``q -> q.<section>.<field>`` for a parameter named ``section.field`` (e.g. for
+    `eqx.tree_at`); the one reader of a dotted parameter name."""
+    sec, fld = name.split(".")
+    return lambda q: getattr(getattr(q, sec), fld)
+
+
 def rule_of(section: str, name: str) -> Rule:
     """The validation rule of `section.name` (KeyError if there is no such field)."""
     for f in dataclasses.fields(SECTIONS[section]):

@@ -30,7 +30,7 @@ import numpy as np
 from jax import Array
 
 from atid_jax.comfort import static_tire_load_N
-from atid_jax.params import Params
+from atid_jax.params import Params, leaf_getter
 
 from .settings import Flywheel, Preload, Settings, Variable
 
@@ -81,9 +81,7 @@ class DesignSpace:
         return eqx.tree_at(lambda p: [g(p) for g in getters], base, [x[i] for i in range(self.size)])
 
 
-def _getter(name: str):
-    sec, fld = name.split(".")
-    return lambda p: getattr(getattr(p, sec), fld)
+_getter = leaf_getter  # p -> p.<section>.<field>
 
 
 def flywheel(p: Params, fw: Flywheel) -> dict[str, Array]:

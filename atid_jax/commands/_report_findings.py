@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from ..params import leaf_getter
+
 NEGLIGIBLE = 0.005  # a change of a ratio below this (0.5 %) is called negligible
 BODY, TYRE = "rms_body_acc_m_s2", "rms_tire_load_N"
 PEAK_BAND_HZ = (0.5, 3.0)  # where the body-mode peak of a characteristic is looked for
@@ -101,8 +103,7 @@ def monotone(values: Sequence[float]) -> int:
 # --------------------------------------------------------------------------- small helpers
 def config_value(p, param: str):
     """The config's value of `param` ("section.name")."""
-    sec, name = param.split(".")
-    return getattr(getattr(p, sec), name)
+    return leaf_getter(param)(p)
 
 
 def default_index(res) -> int:

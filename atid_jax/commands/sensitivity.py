@@ -48,7 +48,7 @@ import numpy as np
 from ..compiled import CompileCache
 from ..errors import ConfigError, SolverError
 from ..metrics import METRICS as _METRIC_DEFS
-from ..params import SECTIONS, Params, rule_of
+from ..params import SECTIONS, Params, leaf_getter, rule_of
 from ._common import add_config_args, add_run_args, format_table, params_from_args, runtime_checks_as_errors
 
 __all__ = ["METRICS", "GRADIENT_RTOL", "FD_RTOL", "FD_STEP", "parse_params", "sensitivity", "register", "run"]
@@ -169,9 +169,7 @@ def parse_params(text: str, model: str) -> tuple[str, ...]:
     return tuple(names)
 
 
-def _leaf(name: str):
-    sec, fld = name.split(".")
-    return lambda q: getattr(getattr(q, sec), fld)
+_leaf = leaf_getter  # q -> q.<section>.<field>
 
 
 def _with_values(p: Params, names: tuple[str, ...], x):
