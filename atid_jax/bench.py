@@ -46,7 +46,7 @@ class Sinusoid(eqx.Module):
 def bench_force(model: str, p: Params, motion, ts, torque_command_Nm=0.0, exact: bool = False, *,
                 adjoint=None, max_steps: int | None = None, with_result: bool = False) -> Array | tuple:
     """Rig force on the rod (N) at times `ts` for a prescribed `motion` (position/velocity/
-    acceleration methods of t; e.g. `Sinusoid`, or `identify.fullband.SampledMotion` of a
+    acceleration methods of t; e.g. `Sinusoid`, or `identify.sampled_motion.SampledMotion` of a
     measured displacement). The motor is commanded a constant torque (default 0).
 
     The screw starts at the rod's position and speed (no impact, contact force 0). `adjoint`:

@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 
 from atid_jax.identify import Settings, identify, load_dataset, load_settings
-from atid_jax.identify.fullband import SampledMotion, filtered_derivatives, refine
+from atid_jax.identify.fullband import refine
 from atid_jax.identify.loop import parameters_of
+from atid_jax.identify.sampled_motion import SampledMotion, filtered_derivatives
 from atid_jax.identify.synth import make_actuator_dataset
 
 HIDDEN = "effects.load_friction_coefficient=0.05"

@@ -15,6 +15,7 @@ Modules (one concept each):
     residual    noise floor, spectra, state dependence, unnamed sparse correction
     loop        the fit -> trace -> add -> refit loop
     band        the analysis band the data supports (force noise floor, encoder, sampling rate)
+    sampled_motion  the measured displacement as a C2 rod motion for the bench simulator
     fullband    refinement of the final model with the bench simulator over that band
     calibrate   the result as a quarter-car config overlay (calibrated.toml) and its road impact
     report      report.json, figures and the stdout summary

@@ -38,7 +38,7 @@ stage with status "failed" and no values.
 Motion. The measured displacement is low-passed at the motion band f_z (`band.select_band`:
 above it the twice-differentiated quantisation noise dominates), zero-phase, with its first two
 derivatives taken in the frequency domain (exact for the filtered signal), and interpolated by a
-quintic Hermite spline through (z, z', z'') at the samples (`SampledMotion`): C2, with velocity
+quintic Hermite spline through (z, z', z'') at the samples (`sampled_motion.SampledMotion`): C2, with velocity
 and acceleration the exact derivatives of the position the solver sees.
 
 Scores (validation records; the window drops the start-up, the contact's start transient and
@@ -47,9 +47,9 @@ the analysis band f_a), each with its ratio to the noise floor: white noise of l
 least of the measured force's top-band level and the refined residual's) gives
 NRMSE_floor = sqrt(S_0 f_N) / F_rms raw and sqrt(S_0 f_N mean|L_a|^2) / (L_a F)_rms in band.
 
-Why one module of this size: it is one stage, and its parts serve only it. The sampled motion
-drives this stage's simulator, the residual and its Jacobian are the stage's one compiled
-program, `_Fit` is the Levenberg-Marquardt around that program, and `refine` runs the fit, the
+Why one module of this size: it is one stage, and its parts serve only it (the sampled motion
+that drives its simulator is its own module, `sampled_motion`). The residual and its Jacobian are
+the stage's one compiled program, `_Fit` is the Levenberg-Marquardt around that program, and `refine` runs the fit, the
 tests of the effects and the scores with the same window, weights and noise floor. The
 constants below (bounds, the stopping and stall rules, the mode scan) tie the fit and the
 pruning together. Of the package, only `loop.py` imports the module (`refine`, `FullBandResult`).
@@ -70,7 +70,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .band import Band, select_band
-from .preprocess import apply_gain, fft_length, filter_gain, lowpass, pad_length
+from .preprocess import filter_gain, lowpass
+from .sampled_motion import sampled_motion
 
 __all__ = [
     "BASE",
@@ -78,9 +79,6 @@ __all__ = [
     "BOUND_FACTOR",
     "MAX_ITERATIONS",
     "FullBandResult",
-    "SampledMotion",
-    "filtered_derivatives",
-    "sampled_motion",
     "refine",
     "simulator_params",
 ]
@@ -163,67 +161,6 @@ class FullBandResult:
         out["band"] = None if self.band is None else self.band.as_dict()
         out["refined"] = self.refined
         return out
-
-
-# --- the motion ---------------------------------------------------------------------------------
-
-
-class SampledMotion(eqx.Module):
-    """Rod motion from samples: quintic Hermite through (z, z', z'') at t_k = k dt (C2; velocity
-    and acceleration are the derivatives of the interpolated position). Beyond the last sample
-    the last polynomial piece is held at its end point."""
-
-    z: jax.Array
-    v: jax.Array
-    a: jax.Array
-    dt: jax.Array
-
-    def position(self, t):
-        s = jnp.clip(t / self.dt, 0.0, self.z.shape[-1] - 1.0)
-        i = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, self.z.shape[-1] - 2)
-        u = s - i
-        h = self.dt
-        u2 = u * u
-        u3 = u2 * u
-        u4 = u3 * u
-        u5 = u4 * u
-        h0 = 1 - 10 * u3 + 15 * u4 - 6 * u5
-        h1 = u - 6 * u3 + 8 * u4 - 3 * u5
-        h2 = 0.5 * (u2 - 3 * u3 + 3 * u4 - u5)
-        h3 = 10 * u3 - 15 * u4 + 6 * u5
-        h4 = -4 * u3 + 7 * u4 - 3 * u5
-        h5 = 0.5 * (u3 - 2 * u4 + u5)
-        return (self.z[i] * h0 + h * self.v[i] * h1 + h * h * self.a[i] * h2
-                + self.z[i + 1] * h3 + h * self.v[i + 1] * h4 + h * h * self.a[i + 1] * h5)
-
-    def velocity(self, t):
-        return jax.jvp(self.position, (t,), (jnp.ones_like(t),))[1]
-
-    def acceleration(self, t):
-        return jax.jvp(self.velocity, (t,), (jnp.ones_like(t),))[1]
-
-
-def filtered_derivatives(z: np.ndarray, dt_s: float, cutoff_Hz: float, order: int):
-    """(L z, d/dt L z, d2/dt2 L z): the zero-phase low-pass of `preprocess.lowpass` and its
-    derivatives, all in the frequency domain (gain L(f) (j 2 pi f)^k on the extended record)."""
-    z = np.asarray(z, float)
-    n, pad = len(z), pad_length(dt_s, cutoff_Hz)
-    g = filter_gain(n, dt_s, cutoff_Hz, order)
-    jw = 2j * np.pi * np.fft.rfftfreq(fft_length(n, pad), dt_s)
-    return tuple(apply_gain(z, g * jw**k, pad) for k in range(3))
-
-
-def sampled_motion(z: np.ndarray, dt_s: float, cutoff_Hz: float, order: int, length: int | None = None):
-    """A `SampledMotion` of the measured displacement `z` low-passed at `cutoff_Hz`; `length`
-    pads it (position held, speed and acceleration 0) to a common record length."""
-    zf, vf, af = filtered_derivatives(z, dt_s, cutoff_Hz, order)
-    n = len(zf)
-    m = n if length is None else int(length)
-    if m > n:
-        zf = np.concatenate([zf, np.full(m - n, zf[-1])])
-        vf = np.concatenate([vf, np.zeros(m - n)])
-        af = np.concatenate([af, np.zeros(m - n)])
-    return SampledMotion(jnp.asarray(zf), jnp.asarray(vf), jnp.asarray(af), jnp.asarray(float(dt_s)))
 
 
 # --- the simulator and its Jacobian -------------------------------------------------------------
