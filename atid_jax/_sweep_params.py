@@ -101,9 +101,6 @@ def _depends(model: str, param: str) -> bool:
     return True
 
 
-_getter = leaf_getter  # q -> q.<section>.<field>
-
-
 def numeric_leaves(p: Params) -> list[str]:
     """Every sweepable parameter (``section.name`` of a non-static float field)."""
     out = []
@@ -125,6 +122,6 @@ def batched_params(p: Params, param: str, values) -> Params:
     """
     values = jnp.asarray(values, dtype=jnp.float64)
     names = numeric_leaves(p)
-    where = lambda q: tuple(_getter(n)(q) for n in names)
-    full = tuple(values if n == param else jnp.full(values.shape, float(_getter(n)(p))) for n in names)
+    where = lambda q: tuple(leaf_getter(n)(q) for n in names)
+    full = tuple(values if n == param else jnp.full(values.shape, float(leaf_getter(n)(p))) for n in names)
     return eqx.tree_at(where, p, full)

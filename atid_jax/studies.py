@@ -49,7 +49,6 @@ from . import frf as frf_mod
 from . import metrics as metrics_mod
 from ._sweep_params import (  # noqa: F401  (numeric_leaves: re-exported with the rest)
     _depends,
-    _getter,
     batched_params,
     numeric_leaves,
     parse_param,
@@ -61,7 +60,7 @@ from .chunks import ChunkStore
 from .compiled import CompileCache
 from .config import check_consistency, check_model
 from .errors import ConfigError, SolverError
-from .params import Params, as_dict
+from .params import Params, as_dict, leaf_getter
 from .simulate import check, roads_for_seeds
 
 __all__ = [
@@ -228,7 +227,7 @@ def _failures(out, model, p, param, values) -> list[str]:
         run = engine.Integration(
             {k: metrics[k][i] for k in metrics}, {}, {}, out["status"][i], out["num_steps"][i],
             np.zeros_like(out["num_steps"][i]), out["t_reached_s"][i], np.zeros_like(out["num_steps"][i]))
-        pv = eqx.tree_at(_getter(param), p, float(values[i]))
+        pv = eqx.tree_at(leaf_getter(param), p, float(values[i]))
         try:
             check(run, model, pv, what=f"at {param} = {values[i]:g}")
             msgs.append(f"solve failed for model {model!r} at {param} = {values[i]:g} (non-finite output)")
@@ -287,7 +286,7 @@ def sweep(
     values = parse_values(param, values)
     ref = reference if reference is not None else reference_model(model, param)
     for v in values:  # relations to the rest of the config (e.g. the reduced model's dampers)
-        pv = eqx.tree_at(_getter(param), p, float(v))
+        pv = eqx.tree_at(leaf_getter(param), p, float(v))
         check_consistency(pv, f"--values: {param} = {v:g}")
         for m in (model, ref):
             check_model(m, pv, f"--values: {param} = {v:g}")

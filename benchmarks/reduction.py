@@ -32,6 +32,7 @@ import atid_jax  # noqa: E402, F401
 from atid_jax import engine  # noqa: E402
 from atid_jax.config import load_config  # noqa: E402
 from atid_jax.metrics import METRICS, integration_metrics  # noqa: E402
+from atid_jax.params import leaf_getter  # noqa: E402
 from atid_jax.simulate import roads_for_seeds  # noqa: E402
 
 BOUND = 5e-3  # the issue's bound on every RMS and peak metric
@@ -46,11 +47,6 @@ EXTREMES = {
 R_VALUES = (300.0, 0.0)
 
 
-def _getter(name):
-    sec, field = name.split(".")
-    return lambda q: getattr(getattr(q, sec), field)
-
-
 def cases_of(model: str) -> list[tuple[str, dict]]:
     return [(f"{label}, r = {r:g}", {**over, "control.r_kg": r}) for r in R_VALUES for label, over in EXTREMES[model]]
 
@@ -60,8 +56,8 @@ def run(model: str, mode: str, seeds: int, duration: float, overrides: list[str]
                                f'model.stiff_modes="{mode}"', "solver.max_steps=20000000", *overrides])
     cases = cases_of(model)
     names = sorted({k for _, c in cases for k in c})
-    vals = [jnp.repeat(jnp.asarray([c.get(n, float(_getter(n)(p))) for _, c in cases]), seeds) for n in names]
-    rows = eqx.tree_at(lambda q: [_getter(n)(q) for n in names], p, vals)
+    vals = [jnp.repeat(jnp.asarray([c.get(n, float(leaf_getter(n)(p))) for _, c in cases]), seeds) for n in names]
+    rows = eqx.tree_at(lambda q: [leaf_getter(n)(q) for n in names], p, vals)
     roads = roads_for_seeds(p, jnp.arange(seeds, dtype=jnp.uint32))
     roads = jax.tree_util.tree_map(lambda x: jnp.tile(x, (len(cases), 1)), roads)
     t0 = time.perf_counter()

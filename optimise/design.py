@@ -77,11 +77,8 @@ class DesignSpace:
 
     def with_design(self, base: Params, x: Array) -> Params:
         """`base` with every design variable replaced by x (traced leaves, via eqx.tree_at)."""
-        getters = [_getter(n) for n in self.names]
+        getters = [leaf_getter(n) for n in self.names]
         return eqx.tree_at(lambda p: [g(p) for g in getters], base, [x[i] for i in range(self.size)])
-
-
-_getter = leaf_getter  # p -> p.<section>.<field>
 
 
 def flywheel(p: Params, fw: Flywheel) -> dict[str, Array]:

@@ -25,6 +25,7 @@ from atid_jax import suspension as su
 from atid_jax.config import check_model, load_config
 from atid_jax.errors import ConfigError
 from atid_jax.metrics import METRICS, integration_metrics, per_seed_metrics
+from atid_jax.params import leaf_getter
 from atid_jax.reference import CoulombOscillator, integrate_hybrid, simulate_exact_seed
 from atid_jax.simulate import roads_for_seeds, run_monte_carlo
 
@@ -49,16 +50,11 @@ JUDGED_BY_EXACT = {
 }
 
 
-def _getter(name):
-    sec, field = name.split(".")
-    return lambda q: getattr(getattr(q, sec), field)
-
-
 def case_rows(p, cases, seeds: int):
     """`p` with every parameter that varies over `cases` batched over rows = cases x seeds."""
     names = sorted({k for c in cases for k in c})
-    values = [jnp.repeat(jnp.asarray([c.get(n, float(_getter(n)(p))) for c in cases]), seeds) for n in names]
-    return eqx.tree_at(lambda q: [_getter(n)(q) for n in names], p, values)
+    values = [jnp.repeat(jnp.asarray([c.get(n, float(leaf_getter(n)(p))) for c in cases]), seeds) for n in names]
+    return eqx.tree_at(lambda q: [leaf_getter(n)(q) for n in names], p, values)
 
 
 def run_cases(model: str, mode: str, overrides=()):

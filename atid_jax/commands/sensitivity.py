@@ -169,13 +169,10 @@ def parse_params(text: str, model: str) -> tuple[str, ...]:
     return tuple(names)
 
 
-_leaf = leaf_getter  # q -> q.<section>.<field>
-
-
 def _with_values(p: Params, names: tuple[str, ...], x):
     import equinox as eqx
 
-    where = lambda q: tuple(_leaf(n)(q) for n in names)
+    where = lambda q: tuple(leaf_getter(n)(q) for n in names)
     return eqx.tree_at(where, p, tuple(x[i] for i in range(len(names))))
 
 
@@ -255,7 +252,7 @@ def _fd_points(names: tuple[str, ...], x0: np.ndarray):
         else:
             if default is None:
                 default = load_config(default_config_path())
-            scale = abs(float(_leaf(name)(default))) or 1.0
+            scale = abs(float(leaf_getter(name)(default))) or 1.0
             d = FD_STEP * scale
             a[i], b[i] = d, 2.0 * d
             stencils.append(("forward-linear", d))
@@ -303,7 +300,7 @@ def sensitivity(
     p = _with_tolerance(params, rtol)
     seeds = np.arange(s.first_seed, s.first_seed + s.seeds).astype(np.uint32)
     roads = roads_for_seeds(p, jnp.asarray(seeds, dtype=jnp.uint32))
-    x0 = np.asarray([float(_leaf(n)(p)) for n in names], dtype=np.float64)
+    x0 = np.asarray([float(leaf_getter(n)(p)) for n in names], dtype=np.float64)
 
     with runtime_checks_as_errors(model, p, debug):
         program, compile_s = _compiled("ad", model, names, p, jnp.asarray(x0), roads)

@@ -69,6 +69,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..params import leaf_getter
 from .band import Band, select_band
 from .preprocess import filter_gain, lowpass
 from .sampled_motion import sampled_motion
@@ -186,9 +187,9 @@ class _EffectsView(eqx.Module):
 def _apply(p, names: tuple[str, ...], values):
     """(`p` with `values` at `names`, the rig's force offset)."""
     pairs = [(n, values[i]) for i, n in enumerate(names)]
-    leaf = [(n.split(".", 1), v) for n, v in pairs if n.split(".")[0] in ("screw", "tid")]
+    leaf = [(n, v) for n, v in pairs if n.split(".")[0] in ("screw", "tid")]
     if leaf:
-        p = eqx.tree_at(lambda q: tuple(getattr(getattr(q, s), k) for (s, k), _ in leaf), p, tuple(v for _, v in leaf))
+        p = eqx.tree_at(lambda q: tuple(leaf_getter(n)(q) for n, _ in leaf), p, tuple(v for _, v in leaf))
     eff = {n.split(".", 1)[1]: v for n, v in pairs if n.startswith("effects.")}
     if eff:
         p = dataclasses.replace(p, effects=_EffectsView({**p.effects.traced, **eff}, p.effects.base))
@@ -422,7 +423,7 @@ def refine(res, band: Band | None = None, start: dict[str, float] | None = None,
     # the parameters: the base, the overlay's effect values, the rig's offset
     p = simulator_params(res)
     groups: dict[str, list[str]] = {}
-    before = {n: float(getattr(getattr(p, n.split(".")[0]), n.split(".")[1])) for n in BASE}
+    before = {n: float(leaf_getter(n)(p)) for n in BASE}
     positive = {n: True for n in BASE}
     for effect, keys in EFFECT_VALUES.items():
         if effect in res.final.effects and any(float(getattr(p.effects, k)) != 0.0 for k, pos in keys if not pos):
