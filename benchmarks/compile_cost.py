@@ -49,8 +49,7 @@ def measure(model: str) -> dict:
     y = suspension.initial_state(model, p, 0.0)
     road = RoadSignal(jnp.zeros(64), 1e-3, jnp.int32(0))
     vf = jax.make_jaxpr(lambda y: suspension.evaluate(model, 0.1, y, p, road, False)[0])(y)
-    program = jax.make_jaxpr(lambda q, s: simulate.monte_carlo(model, q, s, False, ()))(p, seeds)
-    jax.clear_caches()
+    jax.clear_caches()  # the vector field's trace must not serve the program's
     t0 = time.perf_counter()
     traced = simulate.monte_carlo.trace(model, p, seeds, False, ())
     t1 = time.perf_counter()
@@ -63,7 +62,7 @@ def measure(model: str) -> dict:
     run = jax.block_until_ready(compiled(p, seeds))
     t5 = time.perf_counter()
     return {
-        "model": model, "program_equations": _equations(program.jaxpr),
+        "model": model, "program_equations": _equations(traced.jaxpr.jaxpr),
         "vector_field_equations": _equations(vf.jaxpr), "trace_s": t1 - t0, "lower_s": t2 - t1,
         "compile_s": t3 - t2, "run_s": t5 - t4, "first_run_s": t4 - t3,
         "steps": np.asarray(run.num_steps).tolist(),
