@@ -237,9 +237,9 @@ class Gear(eqx.Module):
     static_friction_Nm: float = nonneg(10.0, unit="N·m")
     viscous_friction_Nms: float = nonneg(1.0, unit="N·m·s/rad")
     backlash_m: float = nonneg(0.01, unit="m")
-    planet_backlash_m: tuple = eqx.field(
-        static=True, metadata={"rule": Rule("float_list", 0.0, 0.01, unit="m")}
-    )
+    # per-planet g_r,i; () = every planet has backlash_m. Traced values (one leaf each): only
+    # whether there is a list, and its length, shape the compiled program
+    planet_backlash_m: tuple = eqx.field(metadata={"rule": Rule("float_list", 0.0, 0.01, unit="m")})
     mesh_stiffness_N_m: float = positive(typical=(1e6, 1e11), unit="N/m")
     mesh_damping_ratio: float = nonneg(2.0)
 

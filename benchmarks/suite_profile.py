@@ -16,6 +16,12 @@ are not seen; their tests' wall time is.
 
 Worker seconds are summed over the xdist workers, so on 2 workers they are about twice the
 suite's wall time.
+
+The plugin also records each program built through `atid_jax.compiled.CompileCache` (the engine's
+Monte-Carlo, sweep and sensitivity programs) with the static config that keyed it, and the runner
+reports how many of them are distinct and how many compile seconds would be saved if programs
+that differ only in the solver's tolerances, or also only in the effects' values (their presence
+kept static), were one: what making those values traced would buy (`merge` in the JSON).
 """
 
 from __future__ import annotations
@@ -44,6 +50,7 @@ class _Recorder:
         self.test: str | None = None
         self.tests: dict[str, dict[str, float]] = collections.defaultdict(lambda: collections.defaultdict(float))
         self.programs: dict[str, list[float]] = collections.defaultdict(list)  # fun_name -> compile seconds
+        self.builds: list[dict] = []  # CompileCache programs: {test, seconds, static, rest}
 
     def duration(self, event: str, seconds: float, **kw) -> None:
         if self.test is None:
@@ -66,6 +73,64 @@ class _Recorder:
 _REC: _Recorder | None = None
 
 
+def _static_config(obj) -> dict[str, dict] | None:
+    """{section: {field: value}} of the static fields of a `Params` (or of its treedef), else None."""
+    import dataclasses
+
+    import jax
+
+    from atid_jax.params import Params
+
+    def static_names(cls):
+        return [f.name for f in dataclasses.fields(cls) if f.metadata.get("static")]
+
+    if isinstance(obj, Params):
+        return {f.name: {n: getattr(getattr(obj, f.name), n) for n in static_names(type(getattr(obj, f.name)))}
+                for f in dataclasses.fields(obj)}
+    if isinstance(obj, jax.tree_util.PyTreeDef) and obj.node_data() and obj.node_data()[0] is Params:
+        out = {}
+        for f, child in zip(dataclasses.fields(Params), obj.children(), strict=True):
+            cls, aux = child.node_data()
+            out[f.name] = dict(zip(static_names(cls), aux[1:], strict=True))  # aux[0]: equinox's marker
+        return out
+    return None
+
+
+def _describe(key) -> tuple[dict | None, str]:
+    """A CompileCache key as (the static config in it, the repr of everything else)."""
+    static, rest = None, []
+
+    def walk(k):
+        nonlocal static
+        cfg = _static_config(k)
+        if cfg is not None:
+            static = cfg
+        elif isinstance(k, tuple):
+            for x in k:
+                walk(x)
+        else:
+            rest.append(repr(k))
+
+    walk(key)
+    return static, "|".join(rest)
+
+
+def _record_builds() -> None:
+    """Wrap `CompileCache.get` so that every build is recorded with its key's static config."""
+    from atid_jax import compiled
+
+    get = compiled.CompileCache.get
+
+    def recording_get(self, key, build):
+        program, seconds = get(self, key, build)
+        if seconds and _REC is not None and _REC.test is not None:
+            static, rest = _describe(key)
+            _REC.builds.append({"test": _REC.test, "seconds": seconds, "static": static, "rest": rest})
+        return program, seconds
+
+    compiled.CompileCache.get = recording_get
+
+
 def pytest_configure(config) -> None:
     global _REC
     if os.environ.get(DIR_ENV) and _REC is None:
@@ -74,6 +139,7 @@ def pytest_configure(config) -> None:
         _REC = _Recorder()
         jax.monitoring.register_event_duration_secs_listener(_REC.duration)
         jax.monitoring.register_event_listener(_REC.event)
+        _record_builds()
 
 
 def pytest_runtest_protocol(item, nextitem):
@@ -92,15 +158,44 @@ def pytest_sessionfinish(session) -> None:
     if _REC is None or not _REC.tests:
         return
     worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
-    out = {"tests": {k: dict(v) for k, v in _REC.tests.items()}, "programs": dict(_REC.programs)}
-    (Path(os.environ[DIR_ENV]) / f"{worker}.json").write_text(json.dumps(out))
+    out = {"tests": {k: dict(v) for k, v in _REC.tests.items()}, "programs": dict(_REC.programs),
+           "builds": _REC.builds}
+    (Path(os.environ[DIR_ENV]) / f"{worker}.json").write_text(json.dumps(out, default=repr))
 
 
 # ---------------------------------------------------------------- the runner
 
+# fields of `params.Effects` that only shape a term already present (never add one)
+_EFFECT_SHAPES = ("stribeck_speed_rad_s", "periodic_period_rad")
+
+
+def _signature(build: dict, merge: str) -> str:
+    """What keys a program once `merge` ("none" | "tolerances" | "tolerances+effects") is traced."""
+    static = json.loads(json.dumps(build["static"], default=repr)) if build["static"] else {}
+    if merge != "none" and "solver" in static:
+        for k in ("rtol", "atol"):
+            static["solver"].pop(k, None)
+    if merge == "tolerances+effects" and "effects" in static:
+        static["effects"] = sorted(k for k, v in static["effects"].items() if k not in _EFFECT_SHAPES and v != 0.0)
+    return json.dumps(static, sort_keys=True) + build["rest"]
+
+
+def _merge_savings(builds: list[dict]) -> dict:
+    """Distinct CompileCache programs and their compile seconds, as they are and merged."""
+    out = {"builds": len(builds), "compile_s": sum(b["seconds"] for b in builds)}
+    for merge in ("none", "tolerances", "tolerances+effects"):
+        groups: dict[str, list[float]] = collections.defaultdict(list)
+        for b in builds:
+            groups[_signature(b, merge)].append(b["seconds"])
+        # a merged group compiles once (its slowest build); the rest would be cache hits
+        out[merge] = {"distinct": len(groups), "saved_s": sum(sum(v) - max(v) for v in groups.values())}
+    return out
+
+
 def _aggregate(records: list[dict], top: int) -> dict:
     tests: dict[str, dict[str, float]] = {}
     programs: dict[str, list[float]] = collections.defaultdict(list)
+    builds = [b for rec in records for b in rec.get("builds", [])]
     for rec in records:
         tests.update(rec["tests"])
         for name, secs in rec["programs"].items():
@@ -113,7 +208,8 @@ def _aggregate(records: list[dict], top: int) -> dict:
                      key=lambda r: -r["wall_s"])
     by_program = sorted(({"program": k, "compiles": len(v), "compile_s": sum(v), "max_s": max(v)}
                          for k, v in programs.items()), key=lambda r: -r["compile_s"])
-    return {"totals": totals, "by_test": by_test[:top], "by_program": by_program[:top]}
+    return {"totals": totals, "by_test": by_test[:top], "by_program": by_program[:top],
+            "merge": _merge_savings(builds)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -155,6 +251,11 @@ def main(argv: list[str] | None = None) -> int:
     print(fmt_table(res["by_test"], [("test", "test", ""), ("wall_s", "wall s", ".1f"),
                                      ("compile_s", "compile s", ".1f"), ("trace_s", "trace s (<=)", ".1f"),
                                      ("compiles", "compiles", ".0f")]))
+    m = res["merge"]
+    print(f"\n{m['builds']} programs built through CompileCache, {m['compile_s']:.0f} s; distinct as keyed: "
+          f"{m['none']['distinct']}; with traced tolerances: {m['tolerances']['distinct']} "
+          f"({m['tolerances']['saved_s']:.0f} s saved); with traced tolerances and effect values: "
+          f"{m['tolerances+effects']['distinct']} ({m['tolerances+effects']['saved_s']:.0f} s saved)")
     print(f"\nwrote {write_json(args.out, res)}")
     return 0 if rc == 0 else rc
 

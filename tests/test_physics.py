@@ -20,6 +20,9 @@ from atid_jax.simulate import run_monte_carlo
 
 SHORT = ["solver.duration_s=2.5", "solver.transient_s=1.0", "solver.seeds=1"]
 TIGHT = ['solver.method="kvaerno5"', "solver.rtol=1e-8", "solver.atol=1e-10"]
+# the reduced model's stiff limits need no implicit solver (its node is quasi-static): tsit5 at
+# the same tolerances, a program a third the size of kvaerno5's
+TIGHT_EXPLICIT = ['solver.method="tsit5"', "solver.rtol=1e-8", "solver.atol=1e-10"]
 KEYS = ("rms_body_acc_m_s2", "rms_tire_load_N", "rms_suspension_travel_m", "rms_power_W")
 NO_SCREW_NONLINEARITY = [
     "screw.clearance_m=0.0",
@@ -62,13 +65,13 @@ def test_power_balance_closes(model):
 
 def test_sf_converges_to_linear_as_contact_rigid_and_node_massless():
     """SF -> linear as k_s -> inf, m_n -> 0, eps, T_c, T_v -> 0 (first order in 1/k_s)."""
-    lin = run_monte_carlo("linear", load_config(overrides=SHORT + TIGHT))
+    lin = run_monte_carlo("linear", load_config(overrides=SHORT + TIGHT_EXPLICIT))
     diffs = []
     for ks, mn in [(1e8, 0.5), (1e9, 0.05), (1e10, 0.005)]:
         cs = 2e4 * math.sqrt(ks / 1e8) * math.sqrt(mn / 0.5)  # same damping ratio
         p = load_config(
             overrides=SHORT
-            + TIGHT
+            + TIGHT_EXPLICIT
             + NO_SCREW_NONLINEARITY
             + [f"screw.axial_stiffness_N_m={ks}", f"screw.axial_damping_Ns_m={cs}", f"screw.node_mass_kg={mn}"]
         )
@@ -78,23 +81,21 @@ def test_sf_converges_to_linear_as_contact_rigid_and_node_massless():
 
 
 def test_pf_converges_to_sf_as_mesh_rigid_and_frictionless():
-    """PF -> SF as k_r -> inf, g_r -> 0, T_fpm, T_fpv -> 0."""
+    """PF -> SF as k_r -> inf, g_r -> 0, T_fpm, T_fpv -> 0 (one road, 1.5 s)."""
     # rtol 1e-6: the 18 kHz rigid-mesh mode makes tighter tolerances very costly, and the
-    # solver error stays far below the differences measured here
-    base = SHORT + WIDE_FRICTION + RESOLVED + ['solver.method="kvaerno5"', "solver.rtol=1e-6", "solver.atol=1e-9"]
+    # solver error stays far below the differences measured here (rigid: 1.2e-5)
+    one_road = ["solver.duration_s=1.5", "solver.transient_s=0.5", "solver.seeds=1"]
+    base = one_road + WIDE_FRICTION + RESOLVED + ['solver.method="kvaerno5"', "solver.rtol=1e-6", "solver.atol=1e-9"]
     sf = run_monte_carlo("sf", load_config(overrides=base))
-    # critically damped mesh: the stiff mode is then non-oscillatory and cheap for the implicit solver
-    rigid = [
-        "gear.backlash_m=0.0",
-        "gear.static_friction_Nm=0.0",
-        "gear.viscous_friction_Nms=0.0",
-        "gear.mesh_damping_ratio=1.0",
-    ]
-    pf = run_monte_carlo("pf", load_config(overrides=base + rigid))
+    # critically damped mesh: the stiff mode is then non-oscillatory and cheap for the implicit
+    # solver (with the paper's ratio the run below is 6x slower and differs from the SF by the same 6.4 %)
+    damped = base + ["gear.mesh_damping_ratio=1.0"]
+    rigid = ["gear.backlash_m=0.0", "gear.static_friction_Nm=0.0", "gear.viscous_friction_Nms=0.0"]
+    pf = run_monte_carlo("pf", load_config(overrides=damped + rigid))
     rigid_diff = max(rel_diff(pf, sf).values())
     assert rigid_diff < 1e-4
-    # with the paper's backlash and friction the PF differs measurably from the SF
-    pf_paper = run_monte_carlo("pf", load_config(overrides=base))
+    # with the paper's backlash and gear friction the PF differs measurably from the SF
+    pf_paper = run_monte_carlo("pf", load_config(overrides=damped))
     assert max(rel_diff(pf_paper, sf).values()) > 10 * rigid_diff
 
 
@@ -111,8 +112,8 @@ def test_results_do_not_depend_materially_on_node_mass():
 def test_routings_agree_in_rigid_contact_limit():
     """Parallel and through-screw routings coincide when the screw-nut contact is rigid."""
     rigid = ["screw.clearance_m=0.0", "screw.axial_stiffness_N_m=1e10", "screw.axial_damping_Ns_m=2e5"]
-    par = run_monte_carlo("sf", load_config(overrides=SHORT + TIGHT + rigid))
-    scr = run_monte_carlo("sf", load_config(overrides=SHORT + TIGHT + rigid + ['motor.routing="screw"']))
+    par = run_monte_carlo("sf", load_config(overrides=SHORT + TIGHT_EXPLICIT + rigid))
+    scr = run_monte_carlo("sf", load_config(overrides=SHORT + TIGHT_EXPLICIT + rigid + ['motor.routing="screw"']))
     assert max(rel_diff(par, scr).values()) < 1e-3
 
 

@@ -10,7 +10,8 @@ per-device program for its own batch shape, and the contraction of a*b + c into 
 multiply-adds differs between shapes (measured: with --xla_cpu_max_isa=AVX, no FMA, batches of
 2, 4 and 6 rows agree bit for bit; with AVX-512 they differ in the last bits). A last-bit
 difference moves an adaptive step, so the results agree to the solver's accuracy: the worker runs
-at rtol 1e-8, and every metric agrees to 2e-5 (measured 1.4e-6).
+at rtol 1e-8, and every metric agrees to 2e-5 (measured 1.4e-6), every sample of the body
+acceleration to 5e-5 of its RMS (measured 1.5e-5).
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ p = load_config(overrides=["solver.duration_s=1.5", "solver.transient_s=0.5",
                            'solver.method="tsit5"', "solver.rtol=1e-8", "solver.atol=1e-10"])
 seeds = np.arange(3, 9)  # 6 seeds: padded to 8 on 4 devices
 r = simulate.run_monte_carlo("sf", p, seeds)
-series = simulate.monte_carlo("sf", p, np.asarray(seeds, dtype=np.uint32), series=("body_acc_m_s2",)).series
+series = r.run.series  # the comfort channels' time series, kept by default: gathered and trimmed too
 again = simulate.run_monte_carlo("sf", p, seeds)  # must reuse the compiled program
 assert again.compile_s == 0.0 and len(simulate._COMPILED) == 1
 devices = list(simulate._COMPILED)[0][-1]  # the cache key names the devices (None on one)
@@ -128,8 +129,10 @@ def test_four_devices_match_one_device(tmp_path):
             # still agreeing to 1e-5
             np.testing.assert_allclose(four[k], one[k], rtol=0.05, err_msg=k)
         elif k == "body_acc":
+            # the sharded run's own series, sample by sample: where a moved step lands next to a
+            # stick-slip switch a sample moves most (measured 1.5e-5 of the RMS, 3 samples of 3000)
             scale = np.sqrt(np.mean(one[k] ** 2))
-            np.testing.assert_allclose(four[k], one[k], rtol=0, atol=1e-5 * scale, err_msg=k)
+            np.testing.assert_allclose(four[k], one[k], rtol=0, atol=5e-5 * scale, err_msg=k)
         else:
             # (a locked screw's creep speed, ~1e-6 rad/s, is matched absolutely)
             np.testing.assert_allclose(four[k], one[k], rtol=2e-5, atol=1e-6 * np.max(np.abs(one[k])), err_msg=k)
