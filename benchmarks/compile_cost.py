@@ -10,6 +10,12 @@ flag that shortens compiles can be weighed against what it does to the run and t
 
     python benchmarks/compile_cost.py                      # the default flags, sf and pf
     python benchmarks/compile_cost.py --flag= --flag=--xla_backend_optimization_level=1
+    python benchmarks/compile_cost.py --models sf --derivatives   # + forward-mode derivative programs
+
+--derivatives adds the README's derivative, d(mean RMS body acceleration) / d(screw.lead_m)
+through `engine.integrate` on the same roads, built two ways: ``jax.jvp`` (one tangent) and
+``jax.jacfwd`` (the same tangent, vmapped over a one-element basis), with their sizes, compile
+and run seconds and the relative difference of the two derivatives.
 """
 
 from __future__ import annotations
@@ -70,6 +76,49 @@ def measure(model: str) -> dict:
     }
 
 
+def measure_derivatives(model: str) -> list[dict]:
+    """The derivative programs of `--derivatives`, in this process (its XLA_FLAGS)."""
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+
+    import atid_jax  # noqa: F401  (float64)
+    from atid_jax.config import load_config
+    from atid_jax.engine import integrate
+    from atid_jax.simulate import roads_for_seeds
+
+    jax.config.update("jax_enable_compilation_cache", False)
+    p = load_config(overrides=OVERRIDES)
+    roads = roads_for_seeds(p, jnp.arange(p.solver.seeds, dtype=jnp.uint32))
+
+    def rms_body_acc(lead_m):
+        run = integrate(model, eqx.tree_at(lambda q: q.screw.lead_m, p, lead_m), roads)
+        return jnp.mean(jnp.sqrt(run.mean_square["body_acc_m_s2"]))
+
+    ways = {"jvp": lambda x: jax.jvp(rms_body_acc, (x,), (jnp.ones_like(x),))[1],
+            "jacfwd": jax.jacfwd(rms_body_acc)}
+    rows, values = [], {}
+    x = jnp.asarray(p.screw.lead_m)
+    for name, fn in ways.items():
+        t0 = time.perf_counter()
+        traced = jax.jit(fn).trace(x)
+        t1 = time.perf_counter()
+        lowered = traced.lower()
+        t2 = time.perf_counter()
+        compiled = lowered.compile()
+        t3 = time.perf_counter()
+        jax.block_until_ready(compiled(x))  # warm
+        t4 = time.perf_counter()
+        values[name] = float(jax.block_until_ready(compiled(x)))
+        t5 = time.perf_counter()
+        rows.append({"model": model, "program": name, "program_equations": _equations(traced.jaxpr.jaxpr),
+                     "trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2, "run_s": t5 - t4,
+                     "derivative": values[name]})
+    for r in rows:
+        r["relative_difference_to_jvp"] = abs(r["derivative"] / values["jvp"] - 1.0)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", nargs="+", default=["sf", "pf"], choices=["linear", "sf", "pf"])
@@ -77,31 +126,44 @@ def main(argv: list[str] | None = None) -> int:
                     help="an XLA_FLAGS setting to compare (repeat; --flag= for none), each in its own "
                          "process; default: this environment's XLA_FLAGS")
     ap.add_argument("--out", default=str(HERE / "results_compile_cost.json"))
+    ap.add_argument("--derivatives", action="store_true",
+                    help="also build the forward-mode derivative programs (jvp and jacfwd)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:  # one model under this process's XLA_FLAGS
-        print(json.dumps(measure(args.child)))
+        rows = [{"program": "monte_carlo", **measure(args.child)}]
+        if args.derivatives:
+            rows += measure_derivatives(args.child)
+        print(json.dumps(rows))
         return 0
     rows = []
     for flags in args.flags or [os.environ.get("XLA_FLAGS", "")]:
         for model in args.models:
             env = dict(os.environ, XLA_FLAGS=flags)
-            proc = subprocess.run([sys.executable, __file__, "--child", model], env=env,
-                                  capture_output=True, text=True)
+            child = [sys.executable, __file__, "--child", model] + (["--derivatives"] if args.derivatives else [])
+            proc = subprocess.run(child, env=env, capture_output=True, text=True)
             if proc.returncode != 0:
                 print(proc.stderr, file=sys.stderr)
                 return proc.returncode
-            rows.append({"xla_flags": flags or "(none)", **json.loads(proc.stdout.strip().splitlines()[-1])})
-    base: dict[str, dict] = {}
+            rows += [{"xla_flags": flags or "(none)", **r} for r in json.loads(proc.stdout.strip().splitlines()[-1])]
+    base: dict[tuple, dict] = {}
     for r in rows:
-        base.setdefault(r["model"], r)
-        r["same_numbers"] = r["steps"] == base[r["model"]]["steps"] and (
-            r["rms_body_acc_m_s2"] == base[r["model"]]["rms_body_acc_m_s2"])
-    print(fmt_table(rows, [("xla_flags", "XLA_FLAGS", ""), ("model", "model", ""),
-                           ("program_equations", "program eqns", "d"), ("vector_field_equations", "vf eqns", "d"),
+        first = base.setdefault((r["model"], r["program"]), r)
+        if r["program"] == "monte_carlo":
+            r["same_numbers"] = r["steps"] == first["steps"] and r["rms_body_acc_m_s2"] == first["rms_body_acc_m_s2"]
+        else:
+            r["same_numbers"] = r["derivative"] == first["derivative"]
+    print(fmt_table(rows, [("xla_flags", "XLA_FLAGS", ""), ("model", "model", ""), ("program", "program", ""),
+                           ("program_equations", "program eqns", "d"),
                            ("trace_s", "trace s", ".2f"), ("lower_s", "lower s", ".2f"),
                            ("compile_s", "compile s", ".2f"), ("run_s", "run s", ".3f"),
-                           ("same_numbers", "same steps and RMS as the first", "")]))
+                           ("same_numbers", "same numbers as the first flags", "")]))
+    for r in rows:
+        if r["program"] == "monte_carlo":
+            print(f"{r['model']}: one vector-field evaluation has {r['vector_field_equations']} equations")
+        else:
+            print(f"{r['model']} {r['program']}: derivative {r['derivative']:.10g} "
+                  f"(relative difference to jvp {r['relative_difference_to_jvp']:.1e})")
     print(f"\nwrote {write_json(args.out, {'overrides': OVERRIDES, 'rows': rows})}")
     return 0
 
