@@ -38,6 +38,26 @@ def _equations(jaxpr) -> int:
     return sum(1 + sum(_equations(sub) for sub in core.jaxprs_in_params(e.params)) for e in jaxpr.eqns)
 
 
+def _build_and_run(trace, args) -> tuple[dict, object]:
+    """Trace (`trace()`: a `jax.stages.Traced`), lower, compile and run a program on `args`, each
+    timed (the run after a warm one); returns (its sizes and seconds, the run's output)."""
+    import jax
+
+    t0 = time.perf_counter()
+    traced = trace()
+    t1 = time.perf_counter()
+    lowered = traced.lower()
+    t2 = time.perf_counter()
+    compiled = lowered.compile()
+    t3 = time.perf_counter()
+    jax.block_until_ready(compiled(*args))  # warm
+    t4 = time.perf_counter()
+    out = jax.block_until_ready(compiled(*args))
+    t5 = time.perf_counter()
+    return {"program_equations": _equations(traced.jaxpr.jaxpr), "trace_s": t1 - t0, "lower_s": t2 - t1,
+            "compile_s": t3 - t2, "run_s": t5 - t4, "first_run_s": t4 - t3}, out
+
+
 def measure(model: str) -> dict:
     """One model's program, in this process (its XLA_FLAGS)."""
     import jax
@@ -56,21 +76,9 @@ def measure(model: str) -> dict:
     road = RoadSignal(jnp.zeros(64), 1e-3, jnp.int32(0))
     vf = jax.make_jaxpr(lambda y: suspension.evaluate(model, 0.1, y, p, road, False)[0])(y)
     jax.clear_caches()  # the vector field's trace must not serve the program's
-    t0 = time.perf_counter()
-    traced = simulate.monte_carlo.trace(model, p, seeds, False, ())
-    t1 = time.perf_counter()
-    lowered = traced.lower()
-    t2 = time.perf_counter()
-    compiled = lowered.compile()
-    t3 = time.perf_counter()
-    jax.block_until_ready(compiled(p, seeds))  # warm
-    t4 = time.perf_counter()
-    run = jax.block_until_ready(compiled(p, seeds))
-    t5 = time.perf_counter()
+    timing, run = _build_and_run(lambda: simulate.monte_carlo.trace(model, p, seeds, False, ()), (p, seeds))
     return {
-        "model": model, "program_equations": _equations(traced.jaxpr.jaxpr),
-        "vector_field_equations": _equations(vf.jaxpr), "trace_s": t1 - t0, "lower_s": t2 - t1,
-        "compile_s": t3 - t2, "run_s": t5 - t4, "first_run_s": t4 - t3,
+        "model": model, **timing, "vector_field_equations": _equations(vf.jaxpr),
         "steps": np.asarray(run.num_steps).tolist(),
         "rms_body_acc_m_s2": np.sqrt(np.asarray(run.mean_square["body_acc_m_s2"])).tolist(),
     }
@@ -100,22 +108,12 @@ def measure_derivatives(model: str) -> list[dict]:
     rows, values = [], {}
     x = jnp.asarray(p.screw.lead_m)
     for name, fn in ways.items():
-        t0 = time.perf_counter()
-        traced = jax.jit(fn).trace(x)
-        t1 = time.perf_counter()
-        lowered = traced.lower()
-        t2 = time.perf_counter()
-        compiled = lowered.compile()
-        t3 = time.perf_counter()
-        jax.block_until_ready(compiled(x))  # warm
-        t4 = time.perf_counter()
-        values[name] = float(jax.block_until_ready(compiled(x)))
-        t5 = time.perf_counter()
-        rows.append({"model": model, "program": name, "program_equations": _equations(traced.jaxpr.jaxpr),
-                     "trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2, "run_s": t5 - t4,
-                     "derivative": values[name]})
+        timing, out = _build_and_run(lambda fn=fn: jax.jit(fn).trace(x), (x,))
+        values[name] = float(out)
+        rows.append({"model": model, "program": name, **timing, "derivative": values[name]})
     for r in rows:
-        r["relative_difference_to_jvp"] = abs(r["derivative"] / values["jvp"] - 1.0)
+        diff = abs(r["derivative"] - values["jvp"])  # absolute where the derivative is 0 (linear: no lead)
+        r["relative_difference_to_jvp"] = diff / abs(values["jvp"]) if values["jvp"] else diff
     return rows
 
 

@@ -21,7 +21,7 @@ from atid_jax.simulate import run_monte_carlo
 SHORT = ["solver.duration_s=2.5", "solver.transient_s=1.0", "solver.seeds=1"]
 TIGHT = ['solver.method="kvaerno5"', "solver.rtol=1e-8", "solver.atol=1e-10"]
 # the reduced model's stiff limits need no implicit solver (its node is quasi-static): tsit5 at
-# the same tolerances, a program a third the size of kvaerno5's
+# the same tolerances (an explicit step carries no Newton iteration: a smaller program)
 TIGHT_EXPLICIT = ['solver.method="tsit5"', "solver.rtol=1e-8", "solver.atol=1e-10"]
 KEYS = ("rms_body_acc_m_s2", "rms_tire_load_N", "rms_suspension_travel_m", "rms_power_W")
 NO_SCREW_NONLINEARITY = [
@@ -76,6 +76,7 @@ def test_sf_converges_to_linear_as_contact_rigid_and_node_massless():
             + [f"screw.axial_stiffness_N_m={ks}", f"screw.axial_damping_Ns_m={cs}", f"screw.node_mass_kg={mn}"]
         )
         diffs.append(max(rel_diff(run_monte_carlo("sf", p), lin).values()))
+    print("sf vs linear at k_s = 1e8, 1e9, 1e10:", [f"{d:.2e}" for d in diffs])  # pytest -s
     assert diffs[0] > 5 * diffs[1] > 25 * diffs[2]
     assert diffs[2] < 1e-4
 
@@ -83,12 +84,12 @@ def test_sf_converges_to_linear_as_contact_rigid_and_node_massless():
 def test_pf_converges_to_sf_as_mesh_rigid_and_frictionless():
     """PF -> SF as k_r -> inf, g_r -> 0, T_fpm, T_fpv -> 0 (one road, 1.5 s)."""
     # rtol 1e-6: the 18 kHz rigid-mesh mode makes tighter tolerances very costly, and the
-    # solver error stays far below the differences measured here (rigid: 1.2e-5)
+    # solver error stays far below the differences measured here (printed: pytest -s)
     one_road = ["solver.duration_s=1.5", "solver.transient_s=0.5", "solver.seeds=1"]
     base = one_road + WIDE_FRICTION + RESOLVED + ['solver.method="kvaerno5"', "solver.rtol=1e-6", "solver.atol=1e-9"]
     sf = run_monte_carlo("sf", load_config(overrides=base))
-    # critically damped mesh: the stiff mode is then non-oscillatory and cheap for the implicit
-    # solver (with the paper's ratio the run below is 6x slower and differs from the SF by the same 6.4 %)
+    # critically damped mesh in both pf runs: the stiff mode is then non-oscillatory and cheap for
+    # the implicit solver, and the two differ from each other only in backlash and gear friction
     damped = base + ["gear.mesh_damping_ratio=1.0"]
     rigid = ["gear.backlash_m=0.0", "gear.static_friction_Nm=0.0", "gear.viscous_friction_Nms=0.0"]
     pf = run_monte_carlo("pf", load_config(overrides=damped + rigid))
@@ -96,7 +97,9 @@ def test_pf_converges_to_sf_as_mesh_rigid_and_frictionless():
     assert rigid_diff < 1e-4
     # with the paper's backlash and gear friction the PF differs measurably from the SF
     pf_paper = run_monte_carlo("pf", load_config(overrides=damped))
-    assert max(rel_diff(pf_paper, sf).values()) > 10 * rigid_diff
+    paper_diff = max(rel_diff(pf_paper, sf).values())
+    print(f"pf vs sf: rigid {rigid_diff:.2e}, paper backlash and friction {paper_diff:.2e}")  # pytest -s
+    assert paper_diff > 10 * rigid_diff
 
 
 def test_results_do_not_depend_materially_on_node_mass():
@@ -114,7 +117,9 @@ def test_routings_agree_in_rigid_contact_limit():
     rigid = ["screw.clearance_m=0.0", "screw.axial_stiffness_N_m=1e10", "screw.axial_damping_Ns_m=2e5"]
     par = run_monte_carlo("sf", load_config(overrides=SHORT + TIGHT_EXPLICIT + rigid))
     scr = run_monte_carlo("sf", load_config(overrides=SHORT + TIGHT_EXPLICIT + rigid + ['motor.routing="screw"']))
-    assert max(rel_diff(par, scr).values()) < 1e-3
+    diff = max(rel_diff(par, scr).values())
+    print(f"parallel vs screw routing, rigid contact: {diff:.2e}")  # pytest -s
+    assert diff < 1e-3
 
 
 def test_driven_bench_rigid_sf_force():

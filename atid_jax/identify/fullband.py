@@ -38,8 +38,8 @@ stage with status "failed" and no values.
 Motion. The measured displacement is low-passed at the motion band f_z (`band.select_band`:
 above it the twice-differentiated quantisation noise dominates), zero-phase, with its first two
 derivatives taken in the frequency domain (exact for the filtered signal), and interpolated by a
-quintic Hermite spline through (z, z', z'') at the samples (`sampled_motion.SampledMotion`): C2, with velocity
-and acceleration the exact derivatives of the position the solver sees.
+quintic Hermite spline through (z, z', z'') at the samples (`sampled_motion.SampledMotion`): C2,
+with velocity and acceleration the exact derivatives of the position the solver sees.
 
 Scores (validation records; the window drops the start-up, the contact's start transient and
 the filter edges): raw NRMSE (the force as recorded) and in-band NRMSE (both sides low-passed at
@@ -48,9 +48,10 @@ least of the measured force's top-band level and the refined residual's) gives
 NRMSE_floor = sqrt(S_0 f_N) / F_rms raw and sqrt(S_0 f_N mean|L_a|^2) / (L_a F)_rms in band.
 
 Why one module of this size: it is one stage, and its parts serve only it (the sampled motion
-that drives its simulator is its own module, `sampled_motion`). The residual and its Jacobian are
-the stage's one compiled program, `_Fit` is the Levenberg-Marquardt around that program, and `refine` runs the fit, the
-tests of the effects and the scores with the same window, weights and noise floor. The
+that drives its simulator is its own module, `sampled_motion`). The residual and its Jacobian
+are the stage's one compiled program, `_Fit` is the Levenberg-Marquardt around that program, and
+`refine` runs the fit, the tests of the effects and the scores with the same window, weights and
+noise floor. The
 constants below (bounds, the stopping and stall rules, the mode scan) tie the fit and the
 pruning together. Of the package, only `loop.py` imports the module (`refine`, `FullBandResult`).
 About 55 of its lines are this description.
