@@ -130,32 +130,85 @@ def save_times(s: Solver) -> np.ndarray:
     return np.minimum(s.transient_s + np.arange(1, n + 1) / s.save_rate_hz, s.duration_s)
 
 
-def erk_step(tableau, vf, t0: Array, t1: Array, y0: Array, f0: Array):
+def erk_step(tableau, vf, t0: Array, t1: Array, y0: Array, f0: Array, unroll: bool = False):
     """One explicit Runge-Kutta step of a batch of rows, each with its own (t0, t1), from the
     Butcher tableau of a diffrax solver (first stage `f0` given: FSAL tableaus only).
 
     vf(t (B,), y (B, n)) -> (B, n). Returns (y1, y_err, dense_info, f1) with diffrax's
     conventions (``y_err = h sum b_error_j f_j``, ``dense_info = {y0, y1, k}`` with the stage
-    increments ``k_j = h f_j``, for the solver's ``interpolation_cls``). The stages are
-    unrolled, so each stage's combination of the earlier ones fuses into its vector-field
-    kernel."""
+    increments ``k_j = h f_j``, for the solver's ``interpolation_cls``).
+
+    Stage i is ``f_i = vf(t0 + c_i h, y0 + h sum_{j<i} a_ij f_j)``. ``unroll=False``: the stages
+    are one `jax.lax.fori_loop` over a (B, stages, n) buffer of the f_j (the row a_i padded
+    with zeros), so the vector field is traced and compiled once: a program about 2.5 times
+    smaller, built about 1.7 times faster. ``unroll=True``: each stage is traced on its own and
+    its combination of the earlier ones fuses into its vector-field kernel: the primal step
+    runs about a fifth faster (docs/performance.md; `solver.unroll_stages`)."""
     h = (t1 - t0)[:, None]
+    if unroll:
+        fs, y_last = _stages_unrolled(tableau, vf, t0, t1, y0, f0, h)
+        f_stages = jnp.stack(fs, axis=1)
 
-    def combine(coeffs):
-        terms = [float(a) * k for a, k in zip(coeffs, ks, strict=False) if float(a) != 0.0]
-        return functools.reduce(lambda x, y: x + y, terms)
+        def combine(coeffs):
+            return _sum_of_terms(coeffs, fs)
+    else:
+        f_stages, y_last = _stages_rolled(tableau, vf, t0, t1, y0, f0, h)
 
-    ks = [f0]
-    y_stage = y0
-    for c, a in zip(tableau.c, tableau.a_lower, strict=True):
-        y_stage = y0 + h * combine(a)
-        ks.append(vf(t0 + float(c) * (t1 - t0), y_stage))
+        def combine(coeffs):
+            return _stage_sum(coeffs, f_stages)
     # FSAL: the last stage is evaluated at y1 itself (c = 1, its row of a = b_sol)
-    y1 = y_stage if tableau.ssal else y0 + h * combine(tableau.b_sol)
-    f1 = ks[-1] if tableau.ssal else vf(t1, y1)
+    if tableau.ssal:
+        y1, f1 = y_last, f_stages[:, -1]
+    else:
+        y1 = y0 + h * combine(tableau.b_sol)
+        f1 = vf(t1, y1)
     y_err = h * combine(tableau.b_error)
-    k = h[:, None] * jnp.stack(ks, axis=1)  # (B, stages, n); diffrax's k_i = h f_i
+    k = h[:, None] * f_stages  # (B, stages, n); diffrax's k_i = h f_i
     return y1, y_err, {"y0": y0, "y1": y1, "k": k}, f1
+
+
+def _sum_of_terms(coeffs, fs: list[Array]) -> Array:
+    """sum_j coeffs_j f_j over the nonzero coefficients only (a list of (B, n) stages)."""
+    terms = [float(a) * f for a, f in zip(coeffs, fs, strict=False) if float(a) != 0.0]
+    return functools.reduce(lambda x, y: x + y, terms)
+
+
+def _stage_sum(coeffs, f_stages: Array) -> Array:
+    """sum_j coeffs_j f_j over the stage axis of `f_stages` (B, stages, n), coeffs (possibly a
+    traced row of the tableau) padded with zeros to the stage count. Written out term by term,
+    elementwise: a `dot` over the stage axis would round differently for different batch shapes
+    (XLA picks its kernel by shape), and a row's numbers must not depend on its batch."""
+    n_stages = f_stages.shape[1]
+    a = jnp.zeros(n_stages, dtype=f_stages.dtype).at[: len(coeffs)].set(jnp.asarray(coeffs))
+    return functools.reduce(lambda x, y: x + y, [a[j] * f_stages[:, j] for j in range(n_stages)])
+
+
+def _stages_rolled(tableau, vf, t0, t1, y0, f0, h):
+    """The stages as one loop: (f_stages (B, stages, n), the last stage's state)."""
+    n_stages = len(tableau.c) + 1
+    a = np.zeros((n_stages, n_stages))  # row i: a_ij of stage i (row 0, the given f0: none)
+    for i, row in enumerate(tableau.a_lower, start=1):
+        a[i, : len(row)] = np.asarray(row, dtype=float)
+    a = jnp.asarray(a, dtype=y0.dtype)
+    c = jnp.asarray(np.concatenate([[0.0], np.asarray(tableau.c, dtype=float)]), dtype=y0.dtype)
+
+    def stage(i, carry):
+        f_stages, _ = carry
+        y_i = y0 + h * _stage_sum(a[i], f_stages)  # the stages from i on are still 0
+        return f_stages.at[:, i].set(vf(t0 + c[i] * (t1 - t0), y_i)), y_i
+
+    buffer = jnp.zeros((y0.shape[0], n_stages, y0.shape[1]), dtype=y0.dtype).at[:, 0].set(f0)
+    return jax.lax.fori_loop(1, n_stages, stage, (buffer, y0))
+
+
+def _stages_unrolled(tableau, vf, t0, t1, y0, f0, h):
+    """The stages traced one by one: (the list of f_j (B, n), the last stage's state)."""
+    fs = [f0]
+    y_i = y0
+    for c, a in zip(tableau.c, tableau.a_lower, strict=True):
+        y_i = y0 + h * _sum_of_terms(a, fs)
+        fs.append(vf(t0 + float(c) * (t1 - t0), y_i))
+    return fs, y_i
 
 
 def _row_axes(p: Params):
@@ -218,12 +271,13 @@ def integrate(
         return y1, y_err, dense, f1, result == dfx.RESULTS.successful
 
     def step(t0, t1, y0, f0, window, start):
-        """One trial step of every row: an unrolled explicit Runge-Kutta step on the batch
-        (`erk_step`: a handful of fused kernels per stage, where diffrax's step loops over the
-        stages), or diffrax's own `step` for an implicit method."""
+        """One trial step of every row: an explicit Runge-Kutta step on the batch (`erk_step`,
+        its stages a loop or unrolled by `solver.unroll_stages`), or diffrax's own `step` for an
+        implicit method."""
         if explicit:
             vf = per_row(lambda t, y, w, k, pr: evaluate(model, t, y, pr, road_of(w, k), exact)[0])
-            y1, y_err, dense, f1 = erk_step(tableau, lambda t, y: vf(t, y, window, start, p), t0, t1, y0, f0)
+            y1, y_err, dense, f1 = erk_step(tableau, lambda t, y: vf(t, y, window, start, p), t0, t1, y0, f0,
+                                            unroll=s.unroll_stages)
             return y1, y_err, dense, f1, jnp.ones(t0.shape, dtype=bool)
         return jax.vmap(diffrax_step, in_axes=(0, 0, 0, 0, 0, 0, axes))(t0, t1, y0, f0, window, start, p)
 

@@ -5,12 +5,14 @@
   treatments;
 * rows do not interact: permuting the seeds of a batch permutes the results bit for bit, and a
   failed row leaves the others untouched;
+* one step of `engine.erk_step`, its stages as one loop or unrolled, is diffrax's own step;
 * a road window gives exactly the full road's values;
 * the metrics-only program's memory does not grow with the simulated duration.
 """
 
 from __future__ import annotations
 
+import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -25,14 +27,46 @@ from atid_jax.road import RoadSignal
 from atid_jax.simulate import roads_for_seeds, solve
 
 SHORT = ["solver.duration_s=1.5", "solver.transient_s=0.5", "solver.rtol=1e-8", "solver.atol=1e-10"]
+FSAL_METHODS = sorted(m for m in engine.EXPLICIT_METHODS if engine.SOLVERS[m]().tableau.fsal)
 
 
-@pytest.mark.parametrize("model, mode", [("linear", "reduced"), ("sf", "reduced"), ("sf", "resolved"),
-                                         ("pf", "reduced")])
-def test_engine_matches_a_diffrax_solve(model, mode):
-    """Two integrators (the engine's unrolled tsit5 with PI control, diffrax's tsit5 with its
-    I-controller), one vector field: every metric to 1e-5 at rtol 1e-8."""
-    p = load_config(overrides=SHORT + [f'model.stiff_modes="{mode}"'])
+def _vf(t, y):
+    """A nonlinear, time-dependent test field on rows (B, 3): y' = -y^3 + sin(t) (y reversed)."""
+    return -(y**3) + jnp.sin(t)[..., None] * y[..., ::-1]
+
+
+@pytest.mark.parametrize("unroll", [False, True])
+@pytest.mark.parametrize("method", FSAL_METHODS)
+def test_erk_step_is_the_diffrax_step(method, unroll):
+    """`engine.erk_step` on a batch of rows, each with its own (t0, t1), against diffrax's
+    `step` of the same solver row by row: the new state, the error estimate, the stage
+    increments of the dense output and the FSAL stage, to rounding."""
+    solver = engine.SOLVERS[method]()
+    t0 = jnp.asarray([0.0, 0.3, 1.0])
+    t1 = t0 + jnp.asarray([0.1, 0.05, 0.2])
+    y0 = jnp.asarray(np.random.default_rng(7).normal(size=(3, 3)))
+    y1, y_err, dense, f1 = jax.jit(
+        lambda a, b, y: engine.erk_step(solver.tableau, _vf, a, b, y, _vf(a, y), unroll=unroll))(t0, t1, y0)
+    term = dfx.ODETerm(lambda t, y, _: _vf(t, y))
+
+    def diffrax_step(a, b, y):
+        y_next, err, info, state, result = solver.step(term, a, b, y, None, solver.init(term, a, b, y, None), False)
+        return y_next, err, info["k"], state[1], result
+
+    ref = jax.jit(jax.vmap(diffrax_step))(t0, t1, y0)
+    assert np.all(np.asarray(ref[4] == dfx.RESULTS.successful))
+    for got, want, name in zip((y1, y_err, dense["k"], f1), ref[:4], ("y1", "y_err", "k", "f1"), strict=True):
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-12, atol=1e-14, err_msg=name)
+    assert np.asarray(y1).shape == (3, 3) and not np.allclose(np.asarray(y1), np.asarray(y0))
+
+
+@pytest.mark.parametrize("model, mode, unroll", [("linear", "reduced", False), ("sf", "reduced", False),
+                                                 ("sf", "reduced", True), ("sf", "resolved", False),
+                                                 ("pf", "reduced", False)])
+def test_engine_matches_a_diffrax_solve(model, mode, unroll):
+    """Two integrators (the engine's tsit5 with PI control, its stages as one loop or unrolled;
+    diffrax's tsit5 with its I-controller), one vector field: every metric to 1e-5 at rtol 1e-8."""
+    p = load_config(overrides=SHORT + [f'model.stiff_modes="{mode}"', f"solver.unroll_stages={str(unroll).lower()}"])
     roads = roads_for_seeds(p, jnp.arange(2, dtype=jnp.uint32))
     run = jax.jit(lambda q, r: engine.integrate(model, q, r))(p, roads)
     assert np.all(np.asarray(run.status) == engine.OK)

@@ -116,6 +116,8 @@ def test_where_resolved_and_reduced_part_the_reduced_model_is_the_closer_to_exac
     solution than the resolved one, and within BOUND of it where the exact value is not zero."""
     extra = [f"{k}={v}" for k, v in CASES["sf"][case].items()]
     exact, red, res = _against_exact(extra)
+    for k in JUDGED_BY_EXACT[("sf", case)]:  # what it measures (pytest -s)
+        print(f"{k}: exact {exact[k]:.6g}, reduced {red[k]:.6g}, resolved {res[k]:.6g}")
     for k in JUDGED_BY_EXACT[("sf", case)]:
         assert abs(red[k] - exact[k]) < abs(res[k] - exact[k]), (k, exact[k], red[k], res[k])
         if abs(exact[k]) > 1e-9 * abs(res[k]) + 1e-12:
