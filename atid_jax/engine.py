@@ -140,10 +140,11 @@ def erk_step(tableau, vf, t0: Array, t1: Array, y0: Array, f0: Array, unroll: bo
 
     Stage i is ``f_i = vf(t0 + c_i h, y0 + h sum_{j<i} a_ij f_j)``. ``unroll=False``: the stages
     are one `jax.lax.fori_loop` over a (B, stages, n) buffer of the f_j (the row a_i padded
-    with zeros), so the vector field is traced and compiled once: a program about 2.5 times
-    smaller, built about 1.7 times faster. ``unroll=True``: each stage is traced on its own and
-    its combination of the earlier ones fuses into its vector-field kernel: the primal step
-    runs about a fifth faster (docs/performance.md; `solver.unroll_stages`)."""
+    with zeros), so the vector field is traced and compiled once: a program 2.4-2.6 times
+    smaller that builds 2-3 times faster and runs about as fast (docs/performance.md).
+    ``unroll=True``: each stage traced on its own, its combination of the earlier ones fused
+    into its vector-field kernel: the step of earlier versions, bit for bit
+    (`solver.unroll_stages`)."""
     h = (t1 - t0)[:, None]
     if unroll:
         fs, y_last = _stages_unrolled(tableau, vf, t0, t1, y0, f0, h)

@@ -320,8 +320,8 @@ class Solver(eqx.Module):
     save_rate_hz: float = _num(0.0, 1e5, low_open=True, static=True)
     seeds: int = _static(Rule("int", 1, 10000))
     first_seed: int = _static(Rule("int", 0, 2**32 - 1))  # seeds are uint32
-    # an explicit method's stages: one loop (false; the program builds faster) or unrolled
-    # (true; the primal step runs faster): `engine.erk_step`, docs/performance.md
+    # an explicit method's stages: one loop (false: the program builds 2-3x faster) or unrolled
+    # (true: the step of earlier versions, bit for bit): `engine.erk_step`, docs/performance.md
     unroll_stages: bool = _static(Rule("bool", default=False))
 
 

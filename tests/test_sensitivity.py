@@ -45,8 +45,8 @@ def sf_fd():
 
 
 def test_sf_gradient_matches_central_differences(sf_fd):
-    # AD at rtol 1e-8 vs central differences at rtol 1e-10: measured within 0.29 % (d rms power /
-    # d lead), the "0.1 - 0.5 % at 1e-8" of docs/sensitivity.md, so the bound is 0.5 %
+    # AD at rtol 1e-8 vs central differences at rtol 1e-10: docs/sensitivity.md measures at most
+    # 0.23 % at 1e-8 (2 seeds x 2 s), so the bound is 0.5 %; this run's error prints (pytest -s)
     assert sf_fd["solver"]["rtol"] == 1e-8 and sf_fd["fd_method"]["rtol"] == 1e-10
     worst = max(abs(sf_fd["metrics"][m]["gradient"][n] / sf_fd["metrics"][m]["fd"][n] - 1)
                 for m in METRICS for n in SF_PARAMS)
