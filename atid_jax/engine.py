@@ -156,7 +156,7 @@ def erk_step(tableau, vf, t0: Array, t1: Array, y0: Array, f0: Array, unroll: bo
         f_stages, y_last = _stages_rolled(tableau, vf, t0, t1, y0, f0, h)
 
         def combine(coeffs):
-            return _stage_sum(coeffs, f_stages)
+            return _stage_sum(_padded(coeffs, f_stages.shape[1]), f_stages)
     # FSAL: the last stage is evaluated at y1 itself (c = 1, its row of a = b_sol)
     if tableau.ssal:
         y1, f1 = y_last, f_stages[:, -1]
@@ -174,23 +174,26 @@ def _sum_of_terms(coeffs, fs: list[Array]) -> Array:
     return functools.reduce(lambda x, y: x + y, terms)
 
 
-def _stage_sum(coeffs, f_stages: Array) -> Array:
-    """sum_j coeffs_j f_j over the stage axis of `f_stages` (B, stages, n), coeffs (possibly a
-    traced row of the tableau) padded with zeros to the stage count. Written out term by term,
-    elementwise: a `dot` over the stage axis would round differently for different batch shapes
-    (XLA picks its kernel by shape), and a row's numbers must not depend on its batch."""
-    n_stages = f_stages.shape[1]
-    a = jnp.zeros(n_stages, dtype=f_stages.dtype).at[: len(coeffs)].set(jnp.asarray(coeffs))
-    return functools.reduce(lambda x, y: x + y, [a[j] * f_stages[:, j] for j in range(n_stages)])
+def _padded(coeffs, n_stages: int) -> np.ndarray:
+    """A row of the tableau padded with zeros to the stage count."""
+    row = np.zeros(n_stages)
+    row[: len(coeffs)] = np.asarray(coeffs, dtype=float)
+    return row
+
+
+def _stage_sum(row, f_stages: Array) -> Array:
+    """sum_j row_j f_j over the stage axis of `f_stages` (B, stages, n), `row` one coefficient
+    per stage (possibly traced). Written out term by term, elementwise: a `dot` over the stage
+    axis would round differently for different batch shapes (XLA picks its kernel by shape), and
+    a row's numbers must not depend on its batch."""
+    return functools.reduce(lambda x, y: x + y, [row[j] * f_stages[:, j] for j in range(f_stages.shape[1])])
 
 
 def _stages_rolled(tableau, vf, t0, t1, y0, f0, h):
     """The stages as one loop: (f_stages (B, stages, n), the last stage's state)."""
     n_stages = len(tableau.c) + 1
-    a = np.zeros((n_stages, n_stages))  # row i: a_ij of stage i (row 0, the given f0: none)
-    for i, row in enumerate(tableau.a_lower, start=1):
-        a[i, : len(row)] = np.asarray(row, dtype=float)
-    a = jnp.asarray(a, dtype=y0.dtype)
+    # row i: a_ij of stage i (row 0, the given f0: none)
+    a = jnp.asarray(np.stack([np.zeros(n_stages)] + [_padded(r, n_stages) for r in tableau.a_lower]), dtype=y0.dtype)
     c = jnp.asarray(np.concatenate([[0.0], np.asarray(tableau.c, dtype=float)]), dtype=y0.dtype)
 
     def stage(i, carry):

@@ -28,12 +28,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
 import time
 
-from _util import HERE, fmt_table, write_json
+from _util import HERE, compile_monte_carlo, fmt_table, median_time, write_json
 
 OVERRIDES = ["solver.seeds=2", "solver.duration_s=2.0", "solver.transient_s=0.5"]
 STAGES = {"loop": "solver.unroll_stages=false", "unrolled": "solver.unroll_stages=true"}
@@ -87,17 +86,11 @@ def measure(model: str, stages: str, long: tuple[int, float]) -> dict:
     n_long, duration_long = long
     q = load_config(overrides=[f"solver.seeds={n_long}", f"solver.duration_s={duration_long!r}",
                                "solver.transient_s=1.0", STAGES[stages]])
-    seeds_long = jnp.arange(n_long, dtype=jnp.uint32)
-    compiled = simulate.monte_carlo.trace(model, q, seeds_long, False, ()).lower().compile()
-    jax.block_until_ready(compiled(q, seeds_long))
-    runs = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(q, seeds_long))
-        runs.append(time.perf_counter() - t0)
+    _, call = compile_monte_carlo(model, q, jnp.arange(n_long, dtype=jnp.uint32))
+    long_run = median_time(call, repeats=3, warmup=1)
     return {
         "model": model, "stages": stages, **timing, "vector_field_equations": _equations(vf.jaxpr),
-        "long_run_s": statistics.median(runs), "long": f"{n_long} x {duration_long:g} s",
+        "long_run_s": long_run["median_s"], "long": f"{n_long} x {duration_long:g} s",
         "steps": np.asarray(run.num_steps).tolist(),
         "rms_body_acc_m_s2": np.sqrt(np.asarray(run.mean_square["body_acc_m_s2"])).tolist(),
     }
@@ -134,6 +127,11 @@ def measure_derivatives(model: str, stages: str) -> list[dict]:
         diff = abs(r["derivative"] - values["jvp"])  # absolute where the derivative is 0 (linear: no lead)
         r["relative_difference_to_jvp"] = diff / abs(values["jvp"]) if values["jvp"] else diff
     return rows
+
+
+def _build_s(row: dict) -> float:
+    """Seconds to build a measured program: trace + lowering + compile."""
+    return row["trace_s"] + row["lower_s"] + row["compile_s"]
 
 
 def _relative(a: list[float], b: list[float]) -> float:
@@ -200,8 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         unrolled = base.get((model, "unrolled", program))
         if stages != "loop" or unrolled is None:
             continue
-        build = lambda r: r["trace_s"] + r["lower_s"] + r["compile_s"]  # noqa: E731
-        c = {"model": model, "program": program, "build_ratio_unrolled_over_loop": build(unrolled) / build(loop),
+        c = {"model": model, "program": program, "build_ratio_unrolled_over_loop": _build_s(unrolled) / _build_s(loop),
              "run_ratio_unrolled_over_loop": unrolled["run_s"] / loop["run_s"]}
         if program == "monte_carlo":
             c["long_run_ratio_unrolled_over_loop"] = unrolled["long_run_s"] / loop["long_run_s"]
