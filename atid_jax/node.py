@@ -25,9 +25,17 @@ Solution, branch-free so that XLA fuses it into the vector field:
 3. the node inertia, to first order (singular perturbation in m_n, Tikhonov): with u_0 the
    massless root, a_b is the node acceleration along the massless flow,
    ``a_b = a_u + y'' + (u_0' - k_s d') / c_s`` with ``u_0' = -(dR/dX . X') / R'(u_0)`` (implicit
-   function theorem, dR/dX . X' one forward-mode derivative), and one Newton step
-   ``u_1 = u_0 + m_n a_b / R'(u_0)`` solves (1) to O(m_n^2). A plain massless node misses the
-   RMS tyre load by ~0.7 % (docs/solver.md); the corrected one is within ~0.06 %.
+   function theorem, dR/dX . X' one forward-mode derivative), and (1) with that a_b,
+   ``R(u_1) = m_n a_b``, is solved for u_1 from the linearised step ``u_0 + m_n a_b / R'(u_0)``
+   by `CORRECTION_STEPS` Newton steps. A plain massless node misses the RMS tyre load by ~0.7 %
+   (docs/solver.md); the corrected one is within ~0.06 %.
+
+   Why solved, not linearised: R is flat inside the screw-nut clearance (R' = -c / c_s, 12x
+   flatter than on contact), so a linearised step taken inside the clearance overshoots far
+   past its edge, where R is steep. On a locked screw that step drove the nut across the
+   0.2 um clearance at 2.3x the exact node's speed and put 0.24 W spikes (exact: 0.11 W) into
+   the actuator power, each 0.1 ms wide: a 500 Hz sample that fell on one set the peak power,
+   so that metric moved by 4 % with rounding (tests/test_reduced.py).
 
 The contact then remains a first-order element (d' = (u - k_s d) / c_s), with its relaxation
 rate k_s / (c_s + c (1 + r / m_s)) ~ 5e3 1/s the fastest mode left in the reduced sf.
@@ -44,9 +52,12 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-__all__ = ["NEWTON_STEPS", "ramp_root", "solve_contact_argument", "inertia_correction"]
+__all__ = ["NEWTON_STEPS", "CORRECTION_STEPS", "ramp_root", "solve_contact_argument", "inertia_correction"]
 
 NEWTON_STEPS = 2  # after the closed form: |R| <= 3e-5 N (saturating motor), round-off elsewhere (tests)
+# on R(u) = m_n a_b after the linearised inertia step: one leaves it oscillating about the
+# clearance edge (the power spikes of step 3 grow), two converge it (tests/test_reduced.py)
+CORRECTION_STEPS = 2
 
 
 def ramp_root(alpha, beta, half_width, width) -> Array:
@@ -82,12 +93,22 @@ def solve_contact_argument(residual: Callable[[Array], Array], guess: Array) -> 
     return u, slope
 
 
-def inertia_correction(u0, slope, residual_rate, node_acc_without_u_rate, contact_damping_Ns_m, node_mass_kg):
-    """u_1 = u_0 + m_n a_b / R'(u_0), the first-order node inertia of (1) (module docstring).
+def inertia_correction(
+    residual: Callable[[Array], Array], u0, slope, residual_rate, node_acc_without_u_rate, contact_damping_Ns_m,
+    node_mass_kg,
+) -> Array:
+    """u_1, the root of ``R(u_1) = m_n a_b``: the first-order node inertia of (1) (module
+    docstring, step 3), from the linearised step ``u_0 + m_n a_b / R'(u_0)`` by
+    `CORRECTION_STEPS` Newton steps on `residual`.
 
     residual_rate: dR/dX . X' at fixed u (N/s), along the massless flow.
     node_acc_without_u_rate: a_u + y'' - k_s d' / c_s (m/s^2), the node acceleration but for
     the u' / c_s term."""
     u_rate = -residual_rate / slope
     a_b = node_acc_without_u_rate + u_rate / contact_damping_Ns_m
-    return u0 + node_mass_kg * a_b / slope
+    target = node_mass_kg * a_b
+    u = u0 + target / slope
+    for _ in range(CORRECTION_STEPS):
+        r, r_slope = jax.jvp(residual, (u,), (jnp.ones_like(u),))
+        u = u - (r - target) / r_slope
+    return u

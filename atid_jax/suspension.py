@@ -274,7 +274,7 @@ def _evaluate_reduced(model: str, t, y: Array, p: Params, road: RoadSignal) -> t
     u0, slope = node_mod.solve_contact_argument(lambda u: _node_terms(y, u, p)[0], _contact_guess(y, p))
     dy0, (_, a_s0, v_b0, d_rate0, a_u0, act0) = field(u0)
     u = node_mod.inertia_correction(
-        u0, slope, _residual_rate(y, dy0, a_s0, v_b0, d_rate0, a_u0, p),
+        lambda u: _node_terms(y, u, p)[0], u0, slope, _residual_rate(y, dy0, a_s0, v_b0, d_rate0, a_u0, p),
         a_u0 + dy0[6] - sc.axial_stiffness_N_m * d_rate0 / sc.axial_damping_Ns_m, sc.axial_damping_Ns_m,
         sc.node_mass_kg)
     dy, (f_b, a_s, v_b, _, _, act) = field(u)

@@ -67,6 +67,7 @@ __all__ = [
 METHODS = ("RK45", "LSODA")  # the solve_ivp methods the benchmarks compare (any solve_ivp method runs)
 STIFF_MODES = ("resolved", "reduced")
 NEWTON_STEPS = 2  # on the node balance after the closed-form root, as atid_jax.node.NEWTON_STEPS
+CORRECTION_STEPS = 2  # on the inertia-corrected balance, as atid_jax.node.CORRECTION_STEPS
 
 # metric name -> (output channel, statistic), as atid_jax.metrics.METRICS
 METRICS = {
@@ -447,7 +448,7 @@ def _reduced_evaluator(model: str, P: dict, road_samples, dt: float):
         for _ in range(NEWTON_STEPS):
             res, slope = node(u)[:2]
             u -= res / slope
-        # 3. node inertia to first order: u_1 = u_0 + m_n a_b / R'(u_0), a_b along the massless flow
+        # 3. node inertia to first order: R(u_1) = m_n a_b, a_b along the massless flow
         _, _, f_b, a_s, t_e, f_d, d_rate, dt_cmd, dt_lim = node(u)
         v_b = v_u + yd + d_rate
         a_u, ydd = field(f_d, t_e)
@@ -457,7 +458,11 @@ def _reduced_evaluator(model: str, P: dict, road_samples, dt: float):
             cmd_rate = r * (K * (v_s - v_u) + fb_rate) / (m_s * G)
             res_rate += G * (dt_cmd * cmd_rate + dt_lim * dlim * G * ydd)
         a_b = a_u + ydd - k_s * d_rate / c_s - res_rate / slope / c_s
-        u += m_n * a_b / slope
+        target = m_n * a_b  # solve R(u) = m_n a_b from the linearised step (atid_jax.node, step 3)
+        u += target / slope
+        for _ in range(CORRECTION_STEPS):
+            res, r_slope = node(u)[:2]
+            u -= (res - target) / r_slope
         _, _, f_b, a_s, t_e, f_d, d_rate, _, _ = node(u)
         v_b = v_u + yd + d_rate
         a_u, ydd = field(f_d, t_e)

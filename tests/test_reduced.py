@@ -126,6 +126,43 @@ def test_where_resolved_and_reduced_part_the_reduced_model_is_the_closer_to_exac
             assert abs(red[k]) < 0.01 * abs(res[k]), (k, red[k], res[k])
 
 
+# a 20 kHz grid over 1-4 s: every screw-nut clearance crossing (0.1-0.3 ms) spans 2-6 of its points
+DENSE_TIMES = np.linspace(1.0, 4.0, 60001)
+
+
+@jax.jit
+def _dense_power_and_speed(p, road):
+    """(actuator power W, nut speed m/s) of the reduced sf on `DENSE_TIMES` (diffrax tsit5,
+    rtol 1e-9)."""
+    ts = jnp.asarray(DENSE_TIMES)
+    sol = dfx.diffeqsolve(dfx.ODETerm(lambda t, y, a: su.evaluate("sf", t, y, p, road)[0]), dfx.Tsit5(), 0.0,
+                          float(DENSE_TIMES[-1]), 1e-5, su.initial_state("sf", p, road.elevation(0.0)),
+                          saveat=dfx.SaveAt(ts=ts), stepsize_controller=dfx.PIDController(rtol=1e-9, atol=1e-11),
+                          max_steps=10**7)
+    q = jax.vmap(lambda t, y: su.evaluate("sf", t, y, p, road)[1])(ts, sol.ys)
+    return q.actuator_power_W, q.actuator_speed_m_s
+
+
+def test_a_locked_screw_crosses_its_clearance_no_faster_than_the_exact_node():
+    """T_c = 2 N·m (locked screw), road seed 0, on a 20 kHz grid over 1-4 s, so that the
+    0.1-0.3 ms clearance crossings are resolved and no sample grid decides what is seen: the
+    reduced model's peak actuator power within 0.5 % of the exact stick-slip solution's, and its
+    peak nut speed (set by the crossings) within 10 %. With the inertia step linearised (before
+    `node.CORRECTION_STEPS`) the massless node crossed at 2.3x the exact speed, with 0.24 W
+    spikes against the exact 0.17 W peak: the 500 Hz peak power then moved by 4 % with
+    rounding, as a sample fell on a spike or not."""
+    p = load_config(overrides=[*ONE_ROAD, "screw.static_friction_Nm=2.0"])
+    road = jax.tree_util.tree_map(lambda a: a[0], roads_for_seeds(p, jnp.arange(1, dtype=jnp.uint32)))
+    power, speed = (np.asarray(a) for a in _dense_power_and_speed(p, road))
+    exact = simulate_exact_seed("sf", p, 0, rtol=1e-7, t_save=DENSE_TIMES).channels
+    peak = {"power": (np.max(np.abs(power)), np.max(np.abs(exact["actuator_power_W"]))),
+            "speed": (np.max(np.abs(speed)), np.max(np.abs(exact["actuator_speed_m_s"])))}
+    for k, (red, ex) in peak.items():  # what it measures (pytest -s)
+        print(f"peak {k}: reduced {red:.6g}, exact {ex:.6g} ({red / ex - 1:+.2%})")
+    assert abs(peak["power"][0] / peak["power"][1] - 1) < BOUND, peak
+    assert abs(peak["speed"][0] / peak["speed"][1] - 1) < 0.1, peak
+
+
 @functools.partial(jax.jit, static_argnums=0)
 def _trajectory_states(model, p, road, duration=1.0):
     """400 states along `duration` s of `road` (diffrax tsit5). `p` is traced: one program per
