@@ -12,6 +12,7 @@ each target, the measured value, and whether it is met.
     gradient check   gradient_check.py   the fast solver's gradients vs central FD (reduced and resolved)
     gradients        gradients.py        value-and-gradient vs value cost; vs SciPy central FD; memory
     optimiser time   optimiser_time.py   the optimiser configs before (kvaerno5, resolved) and after, side by side
+    main job         main_job.py         optimise.run on both shipped configs: cold / warm compile cache, converged
 
     python benchmarks/run.py                  # everything (~1 h on 2 cores) -> results.json
     python benchmarks/run.py --quick          # every component small (~8 min on 2 cores) -> quick/
@@ -50,6 +51,7 @@ COMPONENTS: dict[str, tuple[str, list[str], list[str], str]] = {
     "gradient_check": ("gradient_check.py", [], ["--quick"], "results_gradient_check.json"),
     "gradients": ("gradients.py", [], ["--quick"], "results_gradients.json"),
     "optimiser_time": ("optimiser_time.py", [], ["--quick"], "results_optimiser_time.json"),
+    "main_job": ("main_job.py", [], ["--quick"], "results_main_job.json"),
 }
 
 # the targets of the performance issues
@@ -61,6 +63,9 @@ GRADIENT_COST_TARGET = 4.0  # value-and-gradient / value
 FD_SPEEDUP_TARGET = 500.0  # SciPy central-FD gradient / JAX gradient
 GRADIENT_FD_TOLERANCE = 0.01  # |g_AD - g_FD| / max |g_FD|: 1 % of the largest component
 OPTIMISER_TIME_TARGET = 1 / 3  # optimiser run time after / before the reduced model and the fast solver
+# the main job (issue 26): process start to result.json, converged
+MAIN_JOB_TARGETS_S = {("configs/optimise_quick.toml", "cold"): 40.0, ("configs/optimise_quick.toml", "warm"): 20.0,
+                      ("configs/optimise.toml", "cold"): 300.0, ("configs/optimise.toml", "warm"): 300.0}
 EXTREMES_SIZE = (8, 20.0)  # seeds, s: every study extreme must complete at this size
 
 
@@ -168,6 +173,16 @@ def summarise(folder: Path) -> list[dict[str, Any]]:
                              f"{r['after_s']:.0f} s vs {r['before_s']:.0f} s before ({r['ratio']:.2f}x; "
                              f"{r['iterations']} iterations)", r["ratio"] <= OPTIMISER_TIME_TARGET,
                              "results_optimiser_time.json"))
+    mj = _load(folder, "main_job")
+    if mj is not None:
+        for r in mj["rows"]:
+            limit = MAIN_JOB_TARGETS_S.get((r["config"], r["run"])) if r["optimiser"] == "lbfgs" else None
+            what = (f"main job converged in <= {limit:g} s, {r['run']} compile cache: {r['config']}" if limit
+                    else f"main job, {r['optimiser']}, {r['run']} cache: {r['config']}")
+            rows.append(_row(what, f"{r['wall_s']:.0f} s, {r['evaluations']} evaluations, "
+                             f"{'converged' if r['converged'] else 'NOT converged'} "
+                             f"(first-order residual {r['relative_projected_gradient']:.3g}), J {r['objective']:.4f}",
+                             (r["converged"] and r["wall_s"] <= limit) if limit else None, "results_main_job.json"))
     gr = _load(folder, "gradients")
     if gr is not None:
         r = gr["row"]

@@ -35,18 +35,30 @@ import optax
 from atid_jax.errors import SolverError
 
 from . import checkpoint
+from .optimality import active_normals, first_order
 from .problem import Problem
+from .quasi_newton import QuasiNewton
 from .settings import CONSTRAINTS, OBJECTIVE_TERMS, OptimiserSpec
 
-__all__ = ["make_optimiser", "run_loop", "record", "Interrupted"]
+__all__ = ["make_optimiser", "run_loop", "record", "Interrupted", "INNER_TOLERANCE_FRACTION"]
+
+# the L-BFGS driver solves each inner problem to this fraction of optimiser.convergence_tolerance,
+# so that the reported optimum passes the first-order check with a margin
+INNER_TOLERANCE_FRACTION = 0.5
+# multipliers that move by less than this (absolute) after a solved inner problem: converged
+_LAM_STILL = 1e-9
 
 
 class Interrupted(Exception):
     """Raised by the `stop_after` hook (tests) after the state of iteration k was checkpointed."""
 
 
-def make_optimiser(spec: OptimiserSpec, iterations: int) -> optax.GradientTransformation:
-    """The optax transformation, with an exponential learning-rate decay to final_learning_rate."""
+def make_optimiser(spec: OptimiserSpec, iterations: int) -> optax.GradientTransformation | QuasiNewton:
+    """The optax transformation, with an exponential learning-rate decay to final_learning_rate,
+    or for method "lbfgs" the projected L-BFGS driver (`optimise.quasi_newton`), its first
+    step `learning_rate` and its inner problems solved to half the convergence tolerance."""
+    if spec.method == "lbfgs":
+        return QuasiNewton(spec.learning_rate, INNER_TOLERANCE_FRACTION * spec.convergence_tolerance)
     steps = max(iterations - 1, 1)
     lr = optax.exponential_decay(spec.learning_rate, steps, spec.final_learning_rate / spec.learning_rate)
     if spec.method == "adam":
@@ -133,6 +145,36 @@ def _nan_aux(_last, K: int, problem: Problem) -> dict:
     }
 
 
+def relation_jacobian(problem: Problem) -> Callable[[np.ndarray], np.ndarray] | None:
+    """u -> d g / d u of the declared relations (analytic, no simulation); None without any."""
+    if not problem.analytic:
+        return None
+    f = jax.jit(jax.jacfwd(problem.analytic_margins))
+    return lambda u: np.asarray(f(jnp.asarray(u), problem.base))
+
+
+def first_order_record(problem: Problem, initial: dict | None, optimum: dict | None,
+                       feasible: bool = True) -> dict | None:
+    """`optimise.optimality.first_order` of `optimum` against `initial`, from the gradients
+    the loop evaluated there (None when a record is missing)."""
+    spec = problem.s.optimiser
+    if problem not in _JACOBIANS:
+        _JACOBIANS[problem] = relation_jacobian(problem)
+    return first_order(initial, optimum, feasible, spec.convergence_tolerance, spec.active_margin,
+                       _JACOBIANS[problem], problem.constraints)
+
+
+def first_order_passes(problem: Problem, initial: dict | None, optimum: dict | None) -> bool:
+    """Does the feasible record `optimum` pass the first-order check?"""
+    if optimum is None:
+        return False
+    check = first_order_record(problem, initial, optimum)
+    return bool(check and check["converged"])
+
+
+_JACOBIANS: dict = {}  # Problem -> its relation Jacobian (compiled once per problem)
+
+
 def _fresh_state(problem: Problem, weights: np.ndarray, opt) -> tuple[dict, Any]:
     K = weights.shape[0]
     u0 = np.tile(problem.space.u0(), (K, 1))
@@ -145,6 +187,8 @@ def _fresh_state(problem: Problem, weights: np.ndarray, opt) -> tuple[dict, Any]
         "closest_objective": np.full(K, np.inf), "weights": weights, "history": [],
         "records": {"initial": None, "best": [None] * K, "closest": [None] * K},
     }
+    if isinstance(opt, QuasiNewton):
+        return state, opt.init(u0)
     opt_state = jax.tree_util.tree_map(np.asarray, opt.init(jnp.asarray(u0)))
     return state, opt_state
 
@@ -166,6 +210,7 @@ def run_loop(
 
     s = problem.s
     opt = make_optimiser(s.optimiser, iterations)
+    quasi_newton = isinstance(opt, QuasiNewton)
     ckpt = Path(out_dir) / checkpoint.CHECKPOINT_NAME
     digest = s.digest()
     state, opt_state = _fresh_state(problem, weights, opt)
@@ -189,6 +234,17 @@ def run_loop(
             if getattr(new, "ndim", 0) >= 1 and new.shape[0] == ok.shape[0] else new
         )
         return new_u, jax.tree_util.tree_map(keep, new_state, opt_state)
+
+    if quasi_newton:  # the active constraint normals of the first-order check, for the driver
+        relation_margins = jax.jit(problem.analytic_margins) if problem.analytic else None
+        relation_jacobian = jax.jit(jax.jacfwd(problem.analytic_margins)) if problem.analytic else None
+
+        def normals(_i: int, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            if relation_jacobian is None:
+                return active_normals(u, np.zeros(0), None, s.optimiser.active_margin)[:2]
+            margins = np.asarray(relation_margins(jnp.asarray(u), base))
+            jac = np.asarray(relation_jacobian(jnp.asarray(u), base))
+            return active_normals(u, margins, jac, s.optimiser.active_margin)[:2]
 
     K = weights.shape[0]
     W = jnp.asarray(weights)
@@ -277,19 +333,35 @@ def run_loop(
                     new["records"]["best"][i] = _with_gradient(
                         record(problem, aux, i, weights[i]), problem, state["u"][i], grads[i], lam_plus[i],
                         margins[i])
-                new["lam"][i] = np.maximum(0.0, state["lam"][i] - state["rho"] * (margins[i] - safety))
+                if not quasi_newton:  # every iteration; the L-BFGS driver once an inner problem is solved
+                    new["lam"][i] = np.maximum(0.0, state["lam"][i] - state["rho"] * (margins[i] - safety))
                 new["u_prev"][i] = state["u"][i]
-            u_next, opt_next = update(jnp.asarray(grads), opt_state, jnp.asarray(state["u"]), jnp.asarray(ok))
-            u_next = np.asarray(problem.project(u_next, base))
-            opt_next = jax.tree_util.tree_map(np.asarray, opt_next)
-            for i in range(K):
-                if ok[i]:
+            if quasi_newton:
+                u_next, opt_next = opt.step(opt_state, np.asarray(state["u"]), L, grads, ok, normals)
+                solved = [i for i in range(K) if opt_next["inner_done"][i]]
+                moved = []
+                for i in solved:
+                    lam_i = np.maximum(0.0, state["lam"][i] - state["rho"] * (margins[i] - safety))
+                    if np.max(np.abs(lam_i - state["lam"][i]), initial=0.0) > _LAM_STILL:
+                        new["lam"][i] = lam_i
+                        moved.append(i)
+                opt_next = opt.reanchor(opt_next, moved)
+                u_next, opt_next = opt.resume(opt_next, [i for i in solved if i not in moved], u_next)
+                u_next = np.asarray(problem.project(jnp.asarray(u_next), base))
+                for i in range(K):
                     new["u"][i] = u_next[i]
+            else:
+                u_next, opt_next = update(jnp.asarray(grads), opt_state, jnp.asarray(state["u"]), jnp.asarray(ok))
+                u_next = np.asarray(problem.project(u_next, base))
+                opt_next = jax.tree_util.tree_map(np.asarray, opt_next)
+                for i in range(K):
+                    if ok[i]:
+                        new["u"][i] = u_next[i]
             step = np.linalg.norm(new["u"] - state["u"], axis=1)
             gnorm = np.linalg.norm(np.where(ok[:, None], grads, np.nan), axis=1)
             # penalty growth: when the worst violation did not shrink by 10 %
             prev_viol = state["history"][-1]["max_violation"] if state["history"] else None
-            if prev_viol is not None and s.constraints.penalty_growth > 1.0:
+            if prev_viol is not None and s.constraints.penalty_growth > 1.0 and not quasi_newton:
                 pv = np.asarray(prev_viol if isinstance(prev_viol, list) else [prev_viol], dtype=float)
                 if np.any(viol > 0.9 * np.nan_to_num(pv, nan=np.inf)) and np.any(viol > 0):
                     new["rho"] = min(state["rho"] * s.constraints.penalty_growth, s.constraints.penalty_max)
@@ -326,6 +398,11 @@ def run_loop(
             done = state["iteration"]
             if done % s.optimiser.checkpoint_every == 0 or done == iterations:
                 checkpoint.save(ckpt, state, opt_state, digest, mode)
+            if quasi_newton and all(first_order_passes(problem, state["records"]["initial"], rec)
+                                    for rec in state["records"]["best"]):
+                checkpoint.save(ckpt, state, opt_state, digest, mode)
+                log(f"converged after {done} evaluations: the optimum passes the first-order check")
+                break
             if stop_after is not None and done >= stop_after and done < iterations:
                 # simulates a crash: only the last periodic checkpoint survives
                 raise Interrupted(f"stopped after iteration {done} (test hook)")

@@ -21,7 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import atid_jax  # noqa: F401  (float64)
-from atid_jax import frf
+from atid_jax import frf, persistent_cache
+from atid_jax.cli import CACHE_HELP
 from atid_jax.commands._common import add_road_args, config_warnings_as_lines, one_line_errors
 from atid_jax.errors import AtidError, ConfigError
 from atid_jax.files import write_json_atomic
@@ -30,8 +31,7 @@ from atid_jax.provenance import versions
 
 from . import plots
 from .design import derived
-from .loop import record, run_loop
-from .optimality import first_order
+from .loop import first_order_record, record, run_loop
 from .problem import Problem
 from .settings import CONSTRAINTS, OBJECTIVE_TERMS, Settings, load_settings
 
@@ -45,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m optimise.run",
         description="Gradient-based design of the ATID actuator (lead, friction, clearance, r, ...) "
                     "under motor, suspension, flywheel and preload constraints.",
+        epilog=CACHE_HELP,
     )
     p.add_argument("--config", action="append", default=None, metavar="FILE",
                    help="optimisation config (TOML; default: configs/optimise.toml); repeat to overlay files, "
@@ -60,6 +61,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_road_args(p)  # --road-class, --speed-kmh, --road-profile, ...: shorthands for --set road.KEY=VALUE
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--no-compile-cache", action="store_true",
+                   help="compile afresh, without the persistent compilation cache (see below)")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     one_line_errors(p)  # a bad argument is one line and exit 2, like every other refusal
     return p
@@ -169,13 +172,7 @@ def _first_order(problem: Problem, initial: dict, optimum: dict, feasible: bool)
     """`optimise.optimality.first_order` of the reported optimum, from the gradient the loop
     evaluated there; the declared relations' Jacobian (analytic, no simulation) only where one
     of them is active."""
-    spec = problem.s.optimiser
-    jac = None
-    if problem.analytic:
-        f = jax.jit(jax.jacfwd(problem.analytic_margins))
-        jac = lambda u: np.asarray(f(jnp.asarray(u), problem.base))  # noqa: E731
-    return first_order(initial, optimum, feasible, spec.convergence_tolerance, spec.active_margin, jac,
-                       problem.constraints)
+    return first_order_record(problem, initial, optimum, feasible)
 
 
 def _save(fig, path: Path, figures: list) -> None:
@@ -330,6 +327,7 @@ def optimise(
     result.update(_describe(s, problem))
     result["figures"] = figs
     result["timing"] = timing
+    result["timing"]["compile_cache"] = persistent_cache.stats()
     result["compiled_programs"] = problem.compiled_count(weights.shape[0])
     write_json_atomic(out / RESULT_NAME, _json_safe(result))
     log(_summary(result, out))
@@ -381,6 +379,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = build_parser().parse_args(argv)
+        persistent_cache.enable(disable=args.no_compile_cache)
         with config_warnings_as_lines():
             s = load_settings(args.config or ["configs/optimise.toml"], _parse_overrides(args.overrides))
         optimise(s, args.out, resume=args.resume, mode=args.mode, progress=not args.no_progress,

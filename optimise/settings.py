@@ -235,7 +235,8 @@ GRADIENT_RTOL = {"forward": 1e-7, "reverse": 1e-8}
 class OptimiserSpec:
     """[optimiser]."""
 
-    method: str = setting(Rule("str", choices=("adam", "adabelief", "sgd"), default="adam"))  # optax name
+    # "lbfgs": projected L-BFGS with a backtracking line search (optimise.quasi_newton); the others optax
+    method: str = setting(Rule("str", choices=("lbfgs", "adam", "adabelief", "sgd"), default="lbfgs"))
     # in normalised coordinates (fraction of each box per step)
     learning_rate: float = _positive(0.05, 1.0)
     beta1: float = _nonneg(0.5, 0.999)  # first-moment decay (momentum)

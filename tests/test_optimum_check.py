@@ -54,8 +54,13 @@ OBJECTIVE_RTOL = 1e-5
 DESIGN_ATOL_U = 0.02
 
 
-def exact_settings(out: Path):
+def exact_settings(out: Path, method: str = "lbfgs"):
+    """The quick config on the exact engine over BOX. L-BFGS (the default) is asked for a first-order
+    residual of 1e-4 of the initial one, so that it stops at the optimum and not at the shipped 1e-2;
+    Adam runs its 100 iterations with a decaying step."""
+    tight = {"optimiser.convergence_tolerance": 1e-4} if method == "lbfgs" else {}
     return load_settings(QUICK, {
+        "optimiser.method": method, **tight,
         "optimise.base": str(REPO / "configs" / "paper.toml"), "optimise.model": "linear",
         "optimise.engine": "exact", "optimise.out": str(out),
         "design": {n: {"low": lo, "high": hi, "scale": "log" if lg else "linear"}
@@ -116,8 +121,9 @@ def _to_unit(x, lo, hi, lg):
                     (x - lo) / (hi - lo))
 
 
-def test_exact_optimum_matches_scipy(tmp_path):
-    s = exact_settings(tmp_path / "out")
+@pytest.mark.parametrize("method", ["lbfgs", "adam"])
+def test_exact_optimum_matches_scipy(tmp_path, method):
+    s = exact_settings(tmp_path / "out", method)
     res = optimise(s, progress=False, figures=False, log=lambda m: None)
     opt = res["optimum"]
 

@@ -10,6 +10,7 @@ import time
 import numpy as np
 
 from .. import metrics as metrics_mod
+from .. import persistent_cache
 from ..errors import ConfigError
 from ..provenance import provenance
 from ._common import add_config_args, add_run_args, format_table, params_from_args, runtime_checks_as_errors
@@ -97,7 +98,7 @@ def _time_domain(model: str, params, debug: bool = False) -> dict:
         res = run_monte_carlo(model, params)
     out = {name: metrics_mod.estimate(res.metrics[name]).as_dict() for name in _REPORTED}
     steps = np.asarray(res.run.num_steps)
-    out["timing"] = {"compile_s": res.compile_s, "run_s": res.run_s}
+    out["timing"] = {"compile_s": res.compile_s, "run_s": res.run_s, "compile_cache": persistent_cache.stats()}
     out["solver"] = {
         "method": params.solver.method,
         "rtol": params.solver.rtol,
