@@ -258,3 +258,36 @@ def test_time_engine_failed_initial_solve_is_an_error_and_writes_no_result(tmp_p
     with pytest.raises(SolverError, match="initial design"):
         optimise(s, progress=False, figures=False, log=lambda m: None)
     assert not (tmp_path / RESULT_NAME).exists()
+
+
+# ------------------------------------------------------------------ time engine vs SciPy SLSQP + FD
+# the quick config at a small size: 2 roads x 2 s, its 5 variables, every constraint
+SMALL_TIME = {"optimise.seeds": 2, "optimise.validation_seeds": 2, "solver.duration_s": 2.0,
+              "solver.transient_s": 0.5}
+
+
+def test_time_domain_optimum_matches_scipy_slsqp_with_its_own_differences(tmp_path):
+    """The issue's independent check at a small size: SciPy's SLSQP with forward differences of
+    the value program (`optimise.independent`, no project gradient).
+
+    Started at the L-BFGS optimum of `optimise.run`, SLSQP stays there: objective within 0.5 %,
+    every variable within 2 % of its box (measured: 6e-5, 1.5 %). Started at the initial design
+    it ends no better than 0.5 % below the L-BFGS objective (measured: 0.2 % above it). The design
+    it ends at lies elsewhere along the flat friction-clearance valley (up to 49 % of the
+    clearance box), which is why the design check is the local one."""
+    from optimise.independent import compare, scipy_optimum
+
+    s = load_settings(QUICK, {**SMALL_TIME, "optimise.out": str(tmp_path / "out")})
+    problem = Problem(s)
+    res = optimise(s, progress=False, figures=False, log=lambda m: None, problem=problem)
+    assert res["converged"]
+    x = np.array([res["optimum"]["design"][n] for n in problem.space.names])
+    local = scipy_optimum(problem, u0=np.asarray(problem.space.to_unit(jnp.asarray(x))))
+    start = scipy_optimum(problem)
+    near, far = compare(problem, res["optimum"], local), compare(problem, res["optimum"], start)
+    print(f"L-BFGS J {near['objective']:.6f} ({len(res['history'])} evaluations); SLSQP from it "
+          f"J {near['reference_objective']:.6f}, box distances {near['box_distance']}; from the initial "
+          f"design J {far['reference_objective']:.6f}")  # what it measures (pytest -s)
+    assert local["success"] and start["success"]
+    assert near["objective_difference"] <= 5e-3 and max(near["box_distance"].values()) <= 0.02
+    assert start["objective"] >= res["optimum"]["objective"] * (1 - 5e-3)

@@ -96,9 +96,17 @@ def add_run_args(p: argparse.ArgumentParser, models=MODELS) -> None:
     p.add_argument("--model", default="linear", choices=models, help="actuator model (default: linear)")
     p.add_argument("--r", type=float, default=None, help="compensation coefficient r, kg (control.r_kg)")
     p.add_argument("--seeds", type=int, default=None, help="number of road seeds (solver.seeds)")
-    p.add_argument("--duration", type=float, default=None,
-                   help="simulated seconds per seed (solver.duration_s)")
+    add_duration_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+
+
+def add_duration_args(p: argparse.ArgumentParser) -> None:
+    """--duration and --transient, with the one short-run rule of `params_from_args`."""
+    p.add_argument("--duration", type=float, default=None,
+                   help="simulated seconds per seed (solver.duration_s); without an explicit transient the "
+                        "config's is capped at a quarter of it")
+    p.add_argument("--transient", type=float, default=None, metavar="S",
+                   help="discarded start-up seconds (solver.transient_s)")
 
 
 def positive_int(name: str, value) -> int:
@@ -114,13 +122,33 @@ _FLAGS = (("r", "--r", "control", "r_kg"), ("seeds", "--seeds", "solver", "seeds
           ("duration", "--duration", "solver", "duration_s"))
 
 
+def _transient_overrides(args: argparse.Namespace) -> list[str]:
+    """--transient as an override; with --duration and no explicit transient (flag or --set),
+    the config's transient capped at a quarter of the run, so that a short run is valid. One
+    rule for every command: `simulate`, `sweep` and `sensitivity` run the same function for the
+    same flags."""
+    from ..config import parse_override, read_configs
+
+    transient = getattr(args, "transient", None)
+    duration = getattr(args, "duration", None)
+    if transient is not None:
+        return [f"solver.transient_s={check_value('--transient', 'solver', 'transient_s', transient)!r}"]
+    if duration is None or not duration > 0 or any(
+            parse_override(o)[:2] == ("solver", "transient_s") for o in args.overrides):
+        return []
+    configured = read_configs(args.config)[0].get("solver", {}).get("transient_s")
+    if isinstance(configured, (int, float)) and configured > duration / 4:
+        return [f"solver.transient_s={duration / 4!r}"]
+    return []
+
+
 def params_from_args(args: argparse.Namespace) -> Params:
     """Config file + --set + the dedicated flags (flags win), validated.
 
     A flag's value is checked against its field's rule first, so a refusal names the flag
     (``--seeds = 0: expected an integer >= 1 ...``). Values accepted with a `ConfigWarning`
     (outside the typical range) are reported as one ``warning:`` line each on stderr."""
-    overrides = list(args.overrides)
+    overrides = list(args.overrides) + _transient_overrides(args)
     for attr, flag, sec, name in _FLAGS:
         value = getattr(args, attr, None)
         if value is not None:

@@ -111,14 +111,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"solver rtol of the gradient (default: the config's, at most {GRADIENT_RTOL:g}); "
         "atol is scaled by the same factor",
     )
-    p.add_argument(
-        "--transient",
-        type=float,
-        default=None,
-        metavar="S",
-        help="discarded start-up seconds (solver.transient_s; with --duration the config's "
-        "value is capped at a quarter of the run)",
-    )
     p.set_defaults(func=run)
 
 
@@ -383,26 +375,6 @@ def sensitivity(
 
 
 # --------------------------------------------------------------------------- command
-def _params_with_flags(args: argparse.Namespace) -> Params:
-    """`params_from_args`, plus --transient; with --duration (and no explicit transient) the
-    config's transient is capped at a quarter of the run, so that a short run is valid."""
-    from ..config import check_value, parse_override, read_configs
-
-    overrides = list(args.overrides)
-    if args.transient is not None:
-        value = check_value("--transient", "solver", "transient_s", args.transient)
-        overrides.append(f"solver.transient_s={value!r}")
-    elif (
-        args.duration is not None
-        and args.duration > 0
-        and not any(parse_override(o)[:2] == ("solver", "transient_s") for o in overrides)
-    ):
-        transient = read_configs(args.config)[0].get("solver", {}).get("transient_s")
-        if isinstance(transient, (int, float)) and transient > args.duration / 4:
-            overrides.append(f"solver.transient_s={args.duration / 4!r}")
-    return params_from_args(argparse.Namespace(**{**vars(args), "overrides": overrides}))
-
-
 def _fmt(v) -> str:
     return "-" if v is None else f"{v:.6g}"
 
@@ -413,7 +385,7 @@ def run(args: argparse.Namespace) -> int:
 
     names = parse_params(args.params, args.model)
     rtol = None if args.rtol is None else check_value("--rtol", "solver", "rtol", args.rtol)
-    params = _params_with_flags(args)
+    params = params_from_args(args)
     result = sensitivity(
         args.model, params, names, check_fd=args.check_fd, rtol=rtol, debug=getattr(args, "debug", False)
     )

@@ -18,7 +18,7 @@ from pathlib import Path
 from ..chunks import clear_chunks
 from ..errors import ConfigError
 from ..files import write_json_atomic, write_text_atomic
-from ._common import add_config_args, format_table, params_from_args, positive_int
+from ._common import add_config_args, add_duration_args, format_table, params_from_args, positive_int
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,8 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="comma-separated values in the parameter's SI unit, e.g. 0,0.05,0.1,0.2")
     p.add_argument("--r", type=float, default=None, help="compensation coefficient r, kg (control.r_kg)")
     p.add_argument("--seeds", type=int, default=None, help="number of road seeds (solver.seeds)")
-    p.add_argument("--duration", type=float, default=None,
-                   help="simulated seconds per seed (solver.duration_s)")
+    add_duration_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument("--out", default=None, metavar="DIR", help="write figures, CSV and JSON to DIR")
     p.add_argument("--chunk", type=int, default=None,
