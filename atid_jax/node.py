@@ -48,11 +48,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jax import Array
 
-__all__ = ["NEWTON_STEPS", "CORRECTION_STEPS", "ramp_root", "solve_contact_argument", "inertia_correction"]
+__all__ = ["NEWTON_STEPS", "CORRECTION_STEPS", "ramp_root", "newton_root", "solve_contact_argument",
+           "inertia_correction"]
 
 NEWTON_STEPS = 2  # after the closed form: |R| <= 3e-5 N (saturating motor), round-off elsewhere (tests)
 # on R(u) = m_n a_b after the linearised inertia step: one leaves it oscillating about the
@@ -76,6 +78,43 @@ def ramp_root(alpha, beta, half_width, width) -> Array:
     return jnp.where(m > 0, pos, neg) + half_width
 
 
+def _value_and_slope(residual, u, y, p):
+    return jax.jvp(lambda v: residual(v, y, p), (u,), (jnp.ones_like(u),))
+
+
+@eqx.filter_custom_jvp
+def newton_root(u_start, target, y, p, *, residual, steps):
+    """(u, slope): `steps` Newton steps on ``residual(u, y, p) = target`` from `u_start`, and
+    the slope R'(u) of the last step (taken at its start).
+
+    Differentiated by the implicit function theorem, not through the steps: with R(u, y, p) =
+    target at the root, ``du = (d target - R_y dy - R_p dp) / R_u``, and the slope's tangent is
+    that of R_u(u(y, p), y, p) at the root. One tangent evaluation of R and one of R_u replace
+    the tangents of every step and of the start (the closed form's square roots); the
+    derivative is that of the exact root, which the steps reach to round-off (tests)."""
+    u, slope = u_start, None
+    for _ in range(steps):
+        r, slope = _value_and_slope(residual, u, y, p)
+        u = u - (r - target) / slope
+    return u, slope
+
+
+@newton_root.def_jvp
+def _newton_root_jvp(primals, tangents, *, residual, steps):
+    u_start, target, y, p = primals
+    _, t_target, t_y, t_p = tangents
+    u, slope = newton_root(u_start, target, y, p, residual=residual, steps=steps)
+    u = jax.lax.stop_gradient(u)
+    r_u = _value_and_slope(residual, u, y, p)[1]
+    zero = jnp.zeros_like(u)
+    _, r_dot = eqx.filter_jvp(lambda yy, pp: residual(u, yy, pp), (y, p), (t_y, t_p))
+    # a None tangent is a symbolic zero (nothing upstream depends on the differentiated inputs)
+    du = ((zero if t_target is None else t_target) - (zero if r_dot is None else r_dot)) / r_u
+    _, slope_dot = eqx.filter_jvp(lambda v, yy, pp: _value_and_slope(residual, v, yy, pp)[1], (u, y, p),
+                                  (du, t_y, t_p))
+    return (u, slope), (du, zero if slope_dot is None else slope_dot)
+
+
 def solve_contact_argument(residual: Callable[[Array], Array], guess: Array) -> tuple[Array, Array]:
     """(u, slope): `NEWTON_STEPS` Newton steps on the strictly decreasing `residual` from `guess`,
     and the slope R' of the last step (at the previous iterate: the inertia correction needs it
@@ -94,12 +133,12 @@ def solve_contact_argument(residual: Callable[[Array], Array], guess: Array) -> 
 
 
 def inertia_correction(
-    residual: Callable[[Array], Array], u0, slope, residual_rate, node_acc_without_u_rate, contact_damping_Ns_m,
+    residual: Callable, y, p, u0, slope, residual_rate, node_acc_without_u_rate, contact_damping_Ns_m,
     node_mass_kg,
 ) -> Array:
     """u_1, the root of ``R(u_1) = m_n a_b``: the first-order node inertia of (1) (module
     docstring, step 3), from the linearised step ``u_0 + m_n a_b / R'(u_0)`` by
-    `CORRECTION_STEPS` Newton steps on `residual`.
+    `CORRECTION_STEPS` Newton steps on ``residual(u, y, p)`` (`newton_root`).
 
     residual_rate: dR/dX . X' at fixed u (N/s), along the massless flow.
     node_acc_without_u_rate: a_u + y'' - k_s d' / c_s (m/s^2), the node acceleration but for
@@ -107,8 +146,5 @@ def inertia_correction(
     u_rate = -residual_rate / slope
     a_b = node_acc_without_u_rate + u_rate / contact_damping_Ns_m
     target = node_mass_kg * a_b
-    u = u0 + target / slope
-    for _ in range(CORRECTION_STEPS):
-        r, r_slope = jax.jvp(residual, (u,), (jnp.ones_like(u),))
-        u = u - (r - target) / r_slope
+    u, _ = newton_root(u0 + target / slope, target, y, p, residual=residual, steps=CORRECTION_STEPS)
     return u

@@ -196,6 +196,11 @@ def _node_terms(y: Array, u, p: Params):
     return f_b + f_node - f_d, f_b, a_s, (t_e, t_e_rate), f_d, d, v_b
 
 
+def _node_residual(u, y: Array, p: Params):
+    """R(u) of the node balance (`_node_terms`), N."""
+    return _node_terms(y, u, p)[0]
+
+
 def _contact_guess(y: Array, p: Params) -> Array:
     """Closed-form root of the node balance (`node.ramp_root`): one ramp, motor linear or saturated."""
     v, tid, sc, mo = p.vehicle, p.tid, p.screw, p.motor
@@ -271,10 +276,11 @@ def _evaluate_reduced(model: str, t, y: Array, p: Params, road: RoadSignal) -> t
         dy = jnp.concatenate([jnp.stack([v_s, a_s, v_u, a_u, v_b]), act.rate])
         return dy, (f_b, a_s, v_b, d_rate, a_u, act)
 
-    u0, slope = node_mod.solve_contact_argument(lambda u: _node_terms(y, u, p)[0], _contact_guess(y, p))
+    u0, slope = node_mod.newton_root(_contact_guess(y, p), 0.0, y, p, residual=_node_residual,
+                                     steps=node_mod.NEWTON_STEPS)
     dy0, (_, a_s0, v_b0, d_rate0, a_u0, act0) = field(u0)
     u = node_mod.inertia_correction(
-        lambda u: _node_terms(y, u, p)[0], u0, slope, _residual_rate(y, dy0, a_s0, v_b0, d_rate0, a_u0, p),
+        _node_residual, y, p, u0, slope, _residual_rate(y, dy0, a_s0, v_b0, d_rate0, a_u0, p),
         a_u0 + dy0[6] - sc.axial_stiffness_N_m * d_rate0 / sc.axial_damping_Ns_m, sc.axial_damping_Ns_m,
         sc.node_mass_kg)
     dy, (f_b, a_s, v_b, _, _, act) = field(u)
