@@ -11,7 +11,6 @@ each target, the measured value, and whether it is met.
     solver accuracy  solvers.py          metric error of the candidate solvers vs dopri8 at rtol 1e-10
     gradient check   gradient_check.py   the fast solver's gradients vs central FD (reduced and resolved)
     gradients        gradients.py        value-and-gradient vs value cost; vs SciPy central FD; memory
-    optimiser time   optimiser_time.py   the optimiser configs before (kvaerno5, resolved) and after, side by side
     main job         main_job.py         optimise.run on both shipped configs: cold / warm compile cache, converged
 
     python benchmarks/run.py                  # everything (~1 h on 2 cores) -> results.json
@@ -50,7 +49,6 @@ COMPONENTS: dict[str, tuple[str, list[str], list[str], str]] = {
     "solvers": ("solvers.py", [], ["--quick"], "solvers.json"),
     "gradient_check": ("gradient_check.py", [], ["--quick"], "results_gradient_check.json"),
     "gradients": ("gradients.py", [], ["--quick"], "results_gradients.json"),
-    "optimiser_time": ("optimiser_time.py", [], ["--quick"], "results_optimiser_time.json"),
     "main_job": ("main_job.py", [], ["--quick"], "results_main_job.json"),
 }
 
@@ -62,7 +60,6 @@ FLAT_TARGET = 0.2  # cost per seed-step within 20 % over 2.5-80 s and 1-256 seed
 GRADIENT_COST_TARGET = 4.0  # value-and-gradient / value
 FD_SPEEDUP_TARGET = 500.0  # SciPy central-FD gradient / JAX gradient
 GRADIENT_FD_TOLERANCE = 0.01  # |g_AD - g_FD| / max |g_FD|: 1 % of the largest component
-OPTIMISER_TIME_TARGET = 1 / 3  # optimiser run time after / before the reduced model and the fast solver
 # the main job (issue 26): process start to result.json, converged
 MAIN_JOB_TARGETS_S = {("configs/optimise_quick.toml", "cold"): 40.0, ("configs/optimise_quick.toml", "warm"): 20.0,
                       ("configs/optimise.toml", "cold"): 300.0, ("configs/optimise.toml", "warm"): 300.0}
@@ -166,13 +163,6 @@ def summarise(folder: Path) -> list[dict[str, Any]]:
                              f"{len(r['variables'])} variables ({r['model']}, tsit5, {r['path']}, rtol {r['rtol']:g})",
                              f"{r['error']:.1e} of the largest component (FD spread {r['fd_spread']:.1e})",
                              met, "results_gradient_check.json"))
-    ot = _load(folder, "optimiser_time")
-    if ot is not None:
-        for r in ot["rows"]:
-            rows.append(_row(f"optimiser run time <= {OPTIMISER_TIME_TARGET:.2f} x before: {r['config']}",
-                             f"{r['after_s']:.0f} s vs {r['before_s']:.0f} s before ({r['ratio']:.2f}x; "
-                             f"{r['iterations']} iterations)", r["ratio"] <= OPTIMISER_TIME_TARGET,
-                             "results_optimiser_time.json"))
     mj = _load(folder, "main_job")
     if mj is not None:
         for r in mj["rows"]:

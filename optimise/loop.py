@@ -298,7 +298,7 @@ def run_loop(
                         f"(check the solver settings and the [design] init values)"
                     )
             margins = aux["margins"]
-            feasible = np.all(margins >= safety[None, :] - 1e-12, axis=1) & ok
+            feasible = np.all(margins >= safety[None, :] - s.constraints.feasibility_tolerance - 1e-12, axis=1) & ok
             viol = np.max(np.maximum(0.0, safety[None, :] - margins), axis=1, initial=0.0)
             objective = np.einsum("kt,kt->k", aux["terms"], weights)
             for i in range(K):
@@ -346,11 +346,14 @@ def run_loop(
                         new["lam"][i] = lam_i
                         moved.append(i)
                 opt_next = opt.reanchor(opt_next, moved)
-                u_next, opt_next = opt.resume(opt_next, [i for i in solved if i not in moved], u_next)
+                still = [i for i in solved if i not in moved]
+                u_next, opt_next = opt.resume(opt_next, still, u_next)
+                stalled = len(still) == K and all(opt_next["stalled"][i] for i in still)
                 u_next = np.asarray(problem.project(jnp.asarray(u_next), base))
                 for i in range(K):
                     new["u"][i] = u_next[i]
             else:
+                stalled = False
                 u_next, opt_next = update(jnp.asarray(grads), opt_state, jnp.asarray(state["u"]), jnp.asarray(ok))
                 u_next = np.asarray(problem.project(u_next, base))
                 opt_next = jax.tree_util.tree_map(np.asarray, opt_next)
@@ -402,6 +405,11 @@ def run_loop(
                                     for rec in state["records"]["best"]):
                 checkpoint.save(ckpt, state, opt_state, digest, mode)
                 log(f"converged after {done} evaluations: the optimum passes the first-order check")
+                break
+            if stalled:
+                checkpoint.save(ckpt, state, opt_state, digest, mode)
+                log(f"stopped after {done} evaluations: no decrease found from the last accepted design, whose "
+                    f"multipliers no longer move (stationary to the resolution of the objective)")
                 break
             if stop_after is not None and done >= stop_after and done < iterations:
                 # simulates a crash: only the last periodic checkpoint survives

@@ -27,7 +27,9 @@ Per member:
 * **acceptance** (Armijo): L(u_t) <= L_a + C1 g_a . (u_t - u_a). A failed or non-finite
   evaluation counts as a refusal and backtracks. Once accepted, the pair (s, y) = (u_t - u_a,
   g_t - g_a) enters the memory when its curvature s.y is positive. After `MAX_BACKTRACKS` the
-  memory is dropped and the step restarts from steepest descent.
+  memory is dropped and the step restarts from steepest descent; when that direction too finds
+  no decrease after `MAX_STALL_BACKTRACKS` more halvings, the anchor counts as stationary
+  (`stalled`: solved to the resolution of the objective).
 
 **Inner convergence**: once |r| at the anchor is at most the inner tolerance times its value at
 the first anchor (the measure of the first-order check), the inner problem of the augmented
@@ -56,6 +58,7 @@ __all__ = ["MEMORY", "C1", "MAX_BACKTRACKS", "MAX_STEP", "FIRST_INNER_TOLERANCE"
 MEMORY = 6  # (s, y) pairs kept: n <= 9 variables
 C1 = 1e-4  # Armijo's sufficient-decrease constant (Nocedal & Wright §3.1)
 MAX_BACKTRACKS = 6  # halvings of a step before the memory is dropped
+MAX_STALL_BACKTRACKS = 10  # further halvings of a steepest-descent step before the anchor counts as stationary
 MAX_STEP = 0.2  # longest component of a trial step (fraction of the box)
 FIRST_INNER_TOLERANCE = 0.1  # relative |projected gradient| of the first inner problem
 INNER_TOLERANCE_RATE = 0.3  # x the inner tolerance at each multiplier update
@@ -105,7 +108,7 @@ class QuasiNewton:
             "has_anchor": np.zeros(K, dtype=bool), "first_norm": np.full(K, np.nan),
             "inner_done": np.zeros(K, dtype=bool), "accepted": np.zeros(K, dtype=np.int64),
             "projector": np.tile(np.eye(n), (K, 1, 1)), "onto_face": np.zeros((K, n)),
-            "updates": np.zeros(K, dtype=np.int64),
+            "updates": np.zeros(K, dtype=np.int64), "stalled": np.zeros(K, dtype=bool),
         }
 
     # ------------------------------------------------------------------------------ one member
@@ -166,9 +169,15 @@ class QuasiNewton:
                 st["accepted"][i] += 1
             else:  # insufficient decrease, or a refused evaluation: backtrack
                 st["backtracks"][i] += 1
-                if st["backtracks"][i] > MAX_BACKTRACKS:
-                    st["count"][i] = 0
+                if st["backtracks"][i] > MAX_BACKTRACKS and st["count"][i] > 0:
+                    st["count"][i] = 0  # the quasi-Newton direction failed: steepest descent
                     self._direction(st, i)
+                elif st["backtracks"][i] > MAX_BACKTRACKS + MAX_STALL_BACKTRACKS:
+                    # steepest descent finds no decrease either: the anchor is stationary to
+                    # the objective's resolution (its jitter from the adaptive steps)
+                    st["inner_done"][i] = st["stalled"][i] = True
+                    nxt[i] = st["anchor_u"][i]
+                    continue
                 else:
                     st["t"][i] *= 0.5
                 nxt[i] = self._trial(st, i)
@@ -187,6 +196,9 @@ class QuasiNewton:
         st = {k: np.array(v, copy=True) for k, v in st.items()}
         u_next = np.array(u_next, copy=True)
         for i in members:
+            if st["stalled"][i]:  # nothing to go on with: it stays at its anchor
+                u_next[i] = st["anchor_u"][i]
+                continue
             st["updates"][i] += 1
             st["inner_done"][i] = False
             self._direction(st, i)
@@ -199,6 +211,6 @@ class QuasiNewton:
         st = {k: np.array(v, copy=True) for k, v in st.items()}
         for i in members:
             st["has_anchor"][i] = False
-            st["inner_done"][i] = False
+            st["inner_done"][i] = st["stalled"][i] = False
             st["updates"][i] += 1
         return st

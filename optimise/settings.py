@@ -218,6 +218,9 @@ class ConstraintsSpec:
     enabled: tuple[str, ...] = setting(Rule("str_list", choices=tuple(CONSTRAINTS), default=tuple(CONSTRAINTS)))
     peak_sigma: float = _positive(3.0)
     safety_margin: float = _nonneg(0.05, 0.5)  # applied to the statistical constraints
+    # an iterate meets a target when its margin is at least target - this (dimensionless, a
+    # fraction of the limit): the augmented Lagrangian approaches an active target from outside
+    feasibility_tolerance: float = setting(Rule("float", 0.0, 0.05, default=1e-3))
     limits: dict = setting(Rule("table", optional=True))  # name -> limit value (physical units)
     penalty: float = _positive(20.0)  # rho of the augmented Lagrangian
     penalty_growth: float = setting(Rule("float", 1.0, default=1.0))
