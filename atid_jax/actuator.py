@@ -229,11 +229,13 @@ def rotating_assembly(
     if t_p is not None:  # a position-dependent torque the rotor works against, like friction
         load = load - G * t_p
     extra = []
+    dahl_correction = 0.0  # the Dahl state's work that is stored, not dissipated (W)
     if has_dahl(p):  # the Coulomb part is the pre-sliding state, in both stiff-mode treatments
         t_d = x[_mechanical_size(model, p)]
         centre, limit = stick_limit_terms(omega, f_d, p)
         t_f = screw_friction_torque(omega, f_d, p, w.screw, coulomb=False) + (0.0 if centre is None else centre) + t_d
-        extra.append(jnp.reshape(el.dahl_rate(t_d, omega, p.effects.dahl_stiffness_Nm_rad, limit, w.screw), (1,)))
+        extra.append(jnp.reshape(el.dahl_rate(t_d, omega, p.effects.dahl_stiffness_Nm_rad, limit), (1,)))
+        dahl_correction = el.dahl_dissipation(t_d, omega, limit) - t_d * omega
     elif has_play(p):  # the stick-slip band opens only toward the side the play is closed on
         relax = p.model.stick_relaxation_s if stick_relaxation_s is None else stick_relaxation_s
         half = p.effects.friction_backlash_rad / (2.0 * G)
@@ -262,7 +264,7 @@ def rotating_assembly(
                 G * p.smoothing.stick_slip_width_Nm)
         t_f = smooth_part + coulomb / G
     ydd = (load - G * t_f) / inertance
-    diss = contact_dissipation_W + (t_f if t_p is None else t_f + t_p) * omega
+    diss = contact_dissipation_W + (t_f if t_p is None else t_f + t_p) * omega + dahl_correction
     if torque_rate is not None:
         extra.append(jnp.reshape(torque_rate, (1,)))
     if model == "sf":
@@ -282,6 +284,8 @@ def ball_screw_energy(model: str, z, x: Array, p: Params) -> Array:
     G = sc.transmission_rad_m
     yy, yd = x[0], x[1]
     e = el.clearance_potential(z - yy, sc.axial_stiffness_N_m, sc.clearance_m, sm.contact_force_width_N)
+    if has_dahl(p):  # the pre-sliding state's elastic energy
+        e = e + el.dahl_energy(x[_mechanical_size(model, p)], p.effects.dahl_stiffness_Nm_rad)
     if model == "sf":
         return e + 0.5 * p.tid.inertance_kg * yd**2
     geom = el.PlanetaryGeometry.from_params(p)

@@ -192,7 +192,7 @@ class Effects(eqx.Module):
               overcome, opposing the rotor like T_f)
 
     Pre-sliding (Dahl), with ``dahl_stiffness_Nm_rad`` > 0: the Coulomb part of T_f becomes a
-    state T_d, dT_d/dt = sigma w (1 - T_d sgn(w) / T_lim) (`elements.dahl_rate`; T_lim the
+    state T_d, dT_d/dt = sigma (w - |w| T_d / T_lim) (`elements.dahl_rate`; T_lim the
     Coulomb level with the terms above), in both stiff-mode treatments.
     Backlash in series with the Coulomb friction, with ``friction_backlash_rad`` > 0: the
     friction element is a state behind a play of that total angle, dragged once the rotor has

@@ -173,3 +173,54 @@ def test_backlash_before_the_screw_friction_dissipates_the_play_operators_work()
     expected = viscous + f_c * 2 * (2 * amp - play_m)
     assert work == pytest.approx(expected, rel=0.01)
     assert abs(viscous + f_c * 4 * amp - work) > 5 * abs(expected - work)  # the play is visible
+
+
+# the paper's rotor, T_c and T_v (configs/paper.toml), under a torque ramp (issue 24, item 2)
+DAHL_RAMP_NM_S, BREAKAWAY_RAD_S = 0.25, 0.5
+
+
+def _dahl_breakaway_exact(sigma, inertia, t_c, t_v, t_end):
+    """Applied torque (N·m) at which the rotor first turns at BREAKAWAY_RAD_S: the exact-sgn Dahl
+    law dT/dt = sigma w (1 - T sgn(w) / T_c), written here with np.sign, by SciPy's Radau."""
+    from scipy.integrate import solve_ivp
+
+    def f(t, y):
+        w, T = y
+        return [(DAHL_RAMP_NM_S * t - T - t_v * w) / inertia, sigma * w * (1.0 - T * np.sign(w) / t_c)]
+
+    ev = lambda t, y: y[0] - BREAKAWAY_RAD_S  # noqa: E731
+    ev.terminal = True
+    sol = solve_ivp(f, (0.0, t_end), [0.0, 0.0], method="Radau", rtol=1e-10, atol=1e-13, events=ev,
+                    max_step=1e-3)
+    return DAHL_RAMP_NM_S * float(sol.t_events[0][0])
+
+
+@pytest.mark.parametrize("sigma", [58.0, 580.0, 5800.0])
+def test_dahl_breakaway_is_the_exact_sign_one_and_stays_below_coulomb(sigma):
+    """`elements.dahl_rate` (sigma (w - |w| T / T_c), no smoothing) on the paper's rotor under a
+    0.25 N·m/s ramp: the breakaway torque within 2 % of the exact-sgn solution, |T| <= T_c
+    throughout. The tanh form it replaced broke away at 0.578 N·m at sigma = 580 (2.6 T_c)."""
+    import diffrax as dfx
+
+    p = load_config()
+    G = p.screw.transmission_rad_m
+    inertia, t_c, t_v = p.tid.inertance_kg / G**2, p.screw.static_friction_Nm, p.screw.viscous_friction_Nms
+    exact = _dahl_breakaway_exact(sigma, inertia, t_c, t_v, 4.0)
+
+    def field(t, y, _):
+        w, T = y[0], y[1]
+        return jnp.stack([(DAHL_RAMP_NM_S * t - T - t_v * w) / inertia, el.dahl_rate(T, w, sigma, t_c)])
+
+    # to just past the breakaway: sliding fast, the Dahl rate sigma |w| / T_c is stiff for tsit5
+    t_end = exact / DAHL_RAMP_NM_S + 0.1
+    ts = jnp.linspace(0.0, t_end, 20001)
+    sol = dfx.diffeqsolve(dfx.ODETerm(field), dfx.Tsit5(), 0.0, t_end, 1e-5, jnp.zeros(2), saveat=dfx.SaveAt(ts=ts),
+                          stepsize_controller=dfx.PIDController(rtol=1e-9, atol=1e-12), max_steps=10**6)
+    w, T = np.asarray(sol.ys[:, 0]), np.asarray(sol.ys[:, 1])
+    k = int(np.argmax(w > BREAKAWAY_RAD_S))
+    # the crossing between the two samples around it, linearly
+    t_cross = float(ts[k - 1] + (BREAKAWAY_RAD_S - w[k - 1]) / (w[k] - w[k - 1]) * (ts[k] - ts[k - 1]))
+    element = DAHL_RAMP_NM_S * t_cross
+    print(f"sigma {sigma:g}: breakaway {element:.5f} N·m, exact sgn {exact:.5f} N·m")  # pytest -s
+    assert w[k] > BREAKAWAY_RAD_S and abs(element / exact - 1) < 0.02
+    assert np.max(np.abs(T)) <= t_c * (1 + 1e-6)  # to the solve's tolerance (the tanh form: 4.5 T_c)

@@ -7,6 +7,8 @@ from .contact import clearance_elastic_force, clearance_force, clearance_potenti
 from .friction import (
     asymmetric_friction,
     coulomb_viscous_torque,
+    dahl_dissipation,
+    dahl_energy,
     dahl_rate,
     dahl_step,
     load_dependent_friction,
@@ -38,6 +40,8 @@ __all__ = [
     "clearance_elastic_force",
     "coulomb_viscous_torque",
     "stick_slip_force",
+    "dahl_dissipation",
+    "dahl_energy",
     "dahl_rate",
     "dahl_step",
     "play_step",

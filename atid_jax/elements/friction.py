@@ -121,16 +121,31 @@ def temperature_drift(declared_friction: ArrayLike, coefficient: ArrayLike, temp
     return coefficient * temperature_rise * declared_friction
 
 
-def dahl_rate(friction: ArrayLike, speed: ArrayLike, stiffness: ArrayLike, coulomb: ArrayLike,
-              width: ArrayLike | None) -> Array:
+def dahl_rate(friction: ArrayLike, speed: ArrayLike, stiffness: ArrayLike, coulomb: ArrayLike) -> Array:
     """dF/dt of Dahl's pre-sliding friction, a state F that replaces F_c sgn v:
 
-        dF/dt = sigma v (1 - F sgn(v) / F_c)
+        dF/dt = sigma (v - |v| F / F_c)        (= sigma v (1 - F sgn(v) / F_c), exact sgn)
 
     F rises along the displacement at the stiffness sigma from a reversal and saturates at the
-    Coulomb level +-F_c; sigma -> inf is Coulomb friction. Units: force and speed in one system
-    (N, m/s, sigma in N/m; or N·m, rad/s, sigma in N·m/rad)."""
-    return stiffness * speed * (1.0 - friction * _direction(speed, width) / coulomb)
+    Coulomb level +-F_c; sigma -> inf is Coulomb friction. Written with |v| it needs no smoothed
+    sgn: it is Lipschitz, and |F| <= F_c holds for all time from any |F(0)| <= F_c (at F = +-F_c
+    the rate points inward or is 0). A tanh-smoothed sgn in the second form instead lets F
+    settle at F_c / tanh(|v| / width) while the body creeps, unbounded as v -> 0. It is the
+    model identification fits (`dahl_step`, its exact solution). Stored energy F^2 / (2 sigma);
+    dissipation |v| F^2 / F_c >= 0. Units: force and speed in one system (N, m/s, sigma in N/m;
+    or N·m, rad/s, sigma in N·m/rad)."""
+    v = jnp.asarray(speed)
+    return stiffness * (v - jnp.abs(v) * friction / coulomb)
+
+
+def dahl_energy(friction: ArrayLike, stiffness: ArrayLike) -> Array:
+    """F^2 / (2 sigma): the energy stored in the Dahl state (J, in the units of `dahl_rate`)."""
+    return 0.5 * jnp.asarray(friction) ** 2 / stiffness
+
+
+def dahl_dissipation(friction: ArrayLike, speed: ArrayLike, coulomb: ArrayLike) -> Array:
+    """|v| F^2 / F_c: the power the Dahl element dissipates, F v - d/dt (F^2 / (2 sigma)) (W)."""
+    return jnp.abs(jnp.asarray(speed)) * jnp.asarray(friction) ** 2 / coulomb
 
 
 def dahl_step(friction: ArrayLike, displacement_step: ArrayLike, stiffness: ArrayLike, coulomb: ArrayLike) -> Array:
