@@ -51,6 +51,8 @@ from .errors import ConfigError
 from .params import PROFILE_FORMATS, Params, Road
 
 __all__ = [
+    "describe_windows",
+    "profile_windows",
     "FORMAT_BY_SUFFIX",
     "FT_M",
     "INCH_M",
@@ -377,6 +379,16 @@ def _windows(p: Params) -> tuple[float, float, int]:
     n = road_mod.sample_count(p.solver.duration_s, p.road.sample_interval_s)
     return length, window_span_m(u, n, p.road.sample_interval_s), window_count(
         length, u, n, p.road.sample_interval_s)
+
+
+def profile_windows(p: Params) -> int:
+    """How many windows of one run the `[road]` profile holds (seed k drives window k)."""
+    return _windows(p)[2]
+
+
+def describe_windows(p: Params) -> str:
+    """One line: the profile's length and how many windows of what length it gives."""
+    return _what(p, *_windows(p))
 
 
 def _what(p: Params, length: float, span: float, windows: int) -> str:

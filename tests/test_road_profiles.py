@@ -203,6 +203,15 @@ def test_cli_runs_a_profile_and_the_road_flags_set_the_config(tmp_path, monkeypa
     assert main(argv) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["seeds"] == [0, 1] and out["rms_body_acc_m_s2"]["mean"] > 0.0
+    # no seed count asked for: the windows the 200 m profile has at 2 s and 72 km/h, said on stderr
+    dt = load_config().road.sample_interval_s
+    windows = rp.window_count(x[-1] - x[0], 20.0, rp.road_mod.sample_count(2.0, dt), dt)
+    assert 1 < windows < 16
+    k = argv.index("--seeds")
+    assert main(argv[:k] + argv[k + 2:]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["seeds"] == list(range(windows))
+    assert f"gives {windows} window(s)" in captured.err and f"running {windows} seed(s)" in captured.err
     assert main(argv[:5] + ["--method", "exact"] + argv[7:]) == 2
     assert "--method exact with road.profile_path = 'road.csv'" in capsys.readouterr().err
     args = build_parser().parse_args(["sweep", "--model", "sf", "--param", "screw.lead_m", "--values", "0.01",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import logging
 import sys
@@ -158,7 +159,28 @@ def params_from_args(args: argparse.Namespace) -> Params:
                 raise ConfigError(f"{exc} (the flag sets {sec}.{name})") from None
             overrides.append(f"{sec}.{name}={value!r}")
     with config_warnings_as_lines():
-        return load_config(config_paths(args.config), overrides)
+        p = load_config(config_paths(args.config), overrides)
+    return _seeds_the_profile_has(args, p)
+
+
+def _seeds_the_profile_has(args: argparse.Namespace, p: Params) -> Params:
+    """With a measured road profile and no seed count asked for (--seeds or --set
+    solver.seeds), as many seeds as the profile has windows from solver.first_seed, when that
+    is fewer than solver.seeds; a ``note:`` line on stderr says so. An asked-for count the
+    profile cannot hold is refused when the run starts (`road_profiles.check_windows`)."""
+    from ..config import parse_override
+
+    if (not p.road.profile_path or getattr(args, "seeds", None) is not None
+            or any(parse_override(o)[:2] == ("solver", "seeds") for o in args.overrides)):
+        return p
+    from ..road_profiles import describe_windows, profile_windows
+
+    n = profile_windows(p) - p.solver.first_seed
+    if n < 1 or n >= p.solver.seeds:
+        return p
+    print(f"note: {describe_windows(p)}: running {n} seed(s), not solver.seeds = {p.solver.seeds} "
+          f"(seed k drives window k; --seeds sets the count)", file=sys.stderr)
+    return dataclasses.replace(p, solver=dataclasses.replace(p.solver, seeds=n))
 
 
 @contextlib.contextmanager
