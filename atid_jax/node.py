@@ -120,16 +120,11 @@ def solve_contact_argument(residual: Callable[[Array], Array], guess: Array) -> 
     and the slope R' of the last step (at the previous iterate: the inertia correction needs it
     to first order only).
 
-    Each step is one forward-mode evaluation (value and slope together). Differentiated, the
-    unrolled steps give the implicit-function derivative of the root to the accuracy of the
-    final residual. Measured over random-road trajectories (tests/test_reduced.py): the closed
+    `newton_root` for a residual of u alone (each step one forward-mode evaluation, value and
+    slope together). Measured over random-road trajectories (tests/test_reduced.py): the closed
     form leaves |R| up to ~15 N (r = 2500 kg, saturating motor), one step 0.2 N, two 3e-5 N
     (1e-8 of the node forces; at round-off with the paper's r = 300 kg)."""
-    u = guess
-    for _ in range(NEWTON_STEPS):
-        r, slope = jax.jvp(residual, (u,), (jnp.ones_like(u),))
-        u = u - r / slope
-    return u, slope
+    return newton_root(guess, 0.0, None, None, residual=lambda u, _y, _p: residual(u), steps=NEWTON_STEPS)
 
 
 def inertia_correction(

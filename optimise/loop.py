@@ -145,23 +145,14 @@ def _nan_aux(_last, K: int, problem: Problem) -> dict:
     }
 
 
-def relation_jacobian(problem: Problem) -> Callable[[np.ndarray], np.ndarray] | None:
-    """u -> d g / d u of the declared relations (analytic, no simulation); None without any."""
-    if not problem.analytic:
-        return None
-    f = jax.jit(jax.jacfwd(problem.analytic_margins))
-    return lambda u: np.asarray(f(jnp.asarray(u), problem.base))
-
-
 def first_order_record(problem: Problem, initial: dict | None, optimum: dict | None,
                        feasible: bool = True) -> dict | None:
     """`optimise.optimality.first_order` of `optimum` against `initial`, from the gradients
     the loop evaluated there (None when a record is missing)."""
     spec = problem.s.optimiser
-    if problem not in _JACOBIANS:
-        _JACOBIANS[problem] = relation_jacobian(problem)
-    return first_order(initial, optimum, feasible, spec.convergence_tolerance, spec.active_margin,
-                       _JACOBIANS[problem], problem.constraints)
+    jac = (lambda u: problem.relations_at(u)[1]) if problem.analytic else None  # noqa: E731
+    return first_order(initial, optimum, feasible, spec.convergence_tolerance, spec.active_margin, jac,
+                       problem.constraints)
 
 
 def first_order_passes(problem: Problem, initial: dict | None, optimum: dict | None) -> bool:
@@ -170,9 +161,6 @@ def first_order_passes(problem: Problem, initial: dict | None, optimum: dict | N
         return False
     check = first_order_record(problem, initial, optimum)
     return bool(check and check["converged"])
-
-
-_JACOBIANS: dict = {}  # Problem -> its relation Jacobian (compiled once per problem)
 
 
 def _fresh_state(problem: Problem, weights: np.ndarray, opt) -> tuple[dict, Any]:
@@ -235,16 +223,10 @@ def run_loop(
         )
         return new_u, jax.tree_util.tree_map(keep, new_state, opt_state)
 
-    if quasi_newton:  # the active constraint normals of the first-order check, for the driver
-        relation_margins = jax.jit(problem.analytic_margins) if problem.analytic else None
-        relation_jacobian = jax.jit(jax.jacfwd(problem.analytic_margins)) if problem.analytic else None
-
-        def normals(_i: int, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            if relation_jacobian is None:
-                return active_normals(u, np.zeros(0), None, s.optimiser.active_margin)[:2]
-            margins = np.asarray(relation_margins(jnp.asarray(u), base))
-            jac = np.asarray(relation_jacobian(jnp.asarray(u), base))
-            return active_normals(u, margins, jac, s.optimiser.active_margin)[:2]
+    def normals(_i: int, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The active constraint normals at u and their margins, as the first-order check sees them."""
+        margins, jac = problem.relations_at(u) if problem.analytic else (np.zeros(0), None)
+        return active_normals(u, margins, jac, s.optimiser.active_margin)[:2]
 
     K = weights.shape[0]
     W = jnp.asarray(weights)

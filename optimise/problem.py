@@ -154,6 +154,10 @@ class Problem:
         self.value_and_grad = jax.jit(jax.vmap(vg, in_axes=(0, 0, None, 0, None, None)))
         self.forward = jax.jit(jax.vmap(self.assess_channels, in_axes=(0, 0, None, None)))
         self.project = jax.jit(jax.vmap(self._project_one, in_axes=(0, None)))
+        # the declared relations alone (no simulation), for the L-BFGS active set and the
+        # first-order check: compiled once per problem
+        self._relation_margins = jax.jit(self.analytic_margins)
+        self._relation_jacobian = jax.jit(jax.jacfwd(self.analytic_margins))
         self._compiled: dict = {}  # batch size -> compiled objective+gradient (ahead of time)
         self.compiles: dict = {}
 
@@ -245,6 +249,12 @@ class Problem:
         """Margins of the declared-relation constraints (no simulation), order of `self.analytic`."""
         p, der = derived(self.s, self.space, base, self.space.to_physical(u))
         return jnp.stack([self._margin(n, None, der, p)[0] for n in self.analytic])
+
+    def relations_at(self, u) -> tuple[np.ndarray, np.ndarray]:
+        """(margins, d margins / d u) of the declared relations at u (NumPy), at the base design."""
+        u = jnp.asarray(u)
+        return (np.asarray(self._relation_margins(u, self.base)),
+                np.asarray(self._relation_jacobian(u, self.base)))
 
     def _project_one(self, u: Array, base: Params) -> Array:
         """Restore the declared relations: linearised orthogonal projections in u, box-aware."""
